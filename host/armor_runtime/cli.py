@@ -18,6 +18,7 @@ adds the traceback.
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import contextlib
 import importlib
@@ -158,8 +159,10 @@ def _signals_raise():
     Python runs a signal handler between any two bytecodes, also inside a finalizer (``__del__``,
     a weakref callback), where an exception is printed as "Exception ignored" and lost, or in
     Python code that C calls and that cannot take an exception (the import system, numba's
-    unpickler: a SystemError traceback). A signal that lands there is sent again a moment later,
-    so it is neither lost nor a traceback."""
+    unpickler: a SystemError traceback). A signal that lands there is raised again a moment later
+    by ``_thread.interrupt_main`` (never a second OS signal, which could arrive after the default
+    action is back and kill the process), or, if the command ends first, when the boundary
+    closes: it is neither lost nor a traceback, and the exit code is the signal's."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -167,22 +170,51 @@ def _signals_raise():
             if signal.getsignal(sig) is default}
     previous = {sig: signal.getsignal(sig) for sig in mine}
 
-    def handler(signum, frame):
-        if _unsafe_to_raise(frame):
-            threading.Timer(0.02, os.kill, (os.getpid(), signum)).start()
-            return
+    deferred: set[int] = set()  # signals that landed where they could not raise, not yet raised
+    lock = threading.Lock()
+    closed = False
+
+    def raise_for(signum):
+        deferred.discard(signum)
         if signum == signal.SIGTERM:
             signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one Terminated: let its clean-up finish
             raise Terminated()
         raise KeyboardInterrupt()
+
+    def redeliver(signum):
+        # Python-level only (no second OS signal): a re-sent OS signal could land after the
+        # handlers are restored and kill the process with the default action.
+        with lock:
+            if not closed:
+                _thread.interrupt_main(signum)
+
+    def handler(signum, frame):
+        if _unsafe_to_raise(frame):
+            deferred.add(signum)
+            timer = threading.Timer(0.02, redeliver, (signum,))
+            timer.daemon = True
+            timer.start()
+            return
+        raise_for(signum)
 
     for sig in mine:
         signal.signal(sig, handler)
     try:
         yield
     finally:
-        for sig, h in previous.items():
-            signal.signal(sig, h)
+        try:
+            with lock:
+                closed = True
+            _let_pending_handlers_run()
+            if deferred:  # the command ended before a deferred signal could be raised
+                raise_for(signal.SIGTERM if signal.SIGTERM in deferred else min(deferred))
+        finally:
+            for sig, h in previous.items():
+                signal.signal(sig, h)
+
+
+def _let_pending_handlers_run() -> None:
+    """A Python-level call: CPython runs signal handlers that are due when a function starts."""
 
 
 _UNSAFE_FILES = ("weakref.py", "_weakrefset.py")

@@ -210,3 +210,32 @@ def test_ctrl_c_inside_string_code_still_exits_130_under_python_m(where, tmp_pat
     env = cli_env(PYTHONPATH=os.pathsep.join([str(ROOT / "host"), str(tmp_path)]))
     proc = subprocess.run([sys.executable, "-m", "ctrlc_cli"], capture_output=True, text=True, env=env, timeout=60)
     assert_one_sentence(proc, 130, "ctrlc: interrupted")
+
+
+@pytest.mark.parametrize("sig,code,word", SIGNALS)
+def test_a_signal_that_lands_in_a_finalizer_still_ends_the_command(sig, code, word, tmp_path):
+    """A signal that arrives inside ``__del__`` cannot become an exception there (Python prints it
+    as "Exception ignored" and drops it), so the boundary defers it. The deferred signal must end
+    the command with its documented code even when the command returns right after the
+    finalizer: CI once saw the re-sent SIGTERM arrive after the boundary had restored the default
+    action, and the process died of it (-15) instead of exiting 143."""
+    (tmp_path / "del_cli.py").write_text(
+        "import argparse, sys, time\n"
+        "from armor_runtime.cli import dispatch\n"
+        "class Slow:\n"
+        "    def __del__(self):\n"
+        "        print('in finalizer', flush=True)\n"
+        "        end = time.monotonic() + 1.0\n"
+        "        while time.monotonic() < end:\n"
+        "            time.sleep(0.005)\n"
+        "def run(args):\n    s = Slow()\n    del s\n    return 0\n"
+        "p = argparse.ArgumentParser(prog='delcli')\np.set_defaults(func=run)\n"
+        "sys.exit(dispatch(p, []))\n")
+    env = cli_env(PYTHONPATH=os.pathsep.join([str(ROOT / "host"), str(tmp_path)]))
+    proc = subprocess.Popen([sys.executable, "-m", "del_cli"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    assert proc.stdout.readline().strip() == "in finalizer"
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    assert "Exception ignored" not in err, err
+    assert_one_sentence(Done(proc, out, err), code, f"delcli: {word}")
