@@ -59,7 +59,7 @@ def test_warmup_compiles_every_kernel_a_tick_uses():
             "from armor_runtime.planning.ranker import FastCost\n"
             "from armor_runtime.robot.model import RobotModel\n"
             "ck.KernelCost(FastCost(RobotModel.load())).warmup()\n"
-            "k = (ck._kernel_jit, ck._min_sdf_jit, ck._place_jit, ck._point_sdf_jit)\n"
+            "k = (ck._kernel_jit, ck._min_sdf_jit, ck._place_jit, ck._point_sdf_jit, ck._zone_view_jit)\n"
             "print([f.__name__ for f in k if not f.signatures])\n")
     path = os.pathsep.join([str(ROOT / "host"), str(ROOT / "training")])
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,

@@ -244,6 +244,63 @@ def _point_sdf(points, cx, cy, cz, radius):
     return out
 
 
+def _axis_index(sorted_vals, mids, half, x):
+    """The nearest ray coordinate's position in ``sorted_vals`` (binary search on the midpoints),
+    or -1 beyond half a zone."""
+    lo, hi = 0, mids.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if mids[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if abs(x - sorted_vals[lo]) <= half else -1
+
+
+def _zone_view(points, rot, trans, u_sorted, u_order, u_mids, half_u, v_sorted, v_order, v_mids, half_v,
+               width, depth, usable, obstacle, tol_abs, tol_rel):
+    """Per point: some fresh zone measures beyond it (seen through), or an obstacle zone measures
+    its own depth (seen now): memory.py's test, one pass over points x sensors."""
+    npts, nsens = points.shape[0], rot.shape[0]
+    through = np.zeros(npts, np.bool_)
+    seen = np.zeros(npts, np.bool_)
+    for k in range(npts):
+        for m in range(nsens):
+            dx = points[k, 0] - trans[m, 0]
+            dy = points[k, 1] - trans[m, 1]
+            dz = points[k, 2] - trans[m, 2]
+            lz = rot[m, 0, 2] * dx + rot[m, 1, 2] * dy + rot[m, 2, 2] * dz
+            if lz <= 0.0:
+                continue
+            iu = _axis_index(u_sorted, u_mids, half_u, (rot[m, 0, 0] * dx + rot[m, 1, 0] * dy + rot[m, 2, 0] * dz) / lz)
+            iv = _axis_index(v_sorted, v_mids, half_v, (rot[m, 0, 1] * dx + rot[m, 1, 1] * dy + rot[m, 2, 1] * dz) / lz)
+            if iu < 0 or iv < 0:
+                continue
+            zone = v_order[iv] * width + u_order[iu]
+            if not usable[m, zone]:
+                continue
+            d = depth[m, zone]
+            tol = tol_abs + tol_rel * lz
+            if d > lz + tol:
+                through[k] = True
+                seen[k] = False  # seen through wins: the point goes
+                break
+            if obstacle[m, zone] and abs(d - lz) <= tol:
+                seen[k] = True
+    return through, seen
+
+
+def zone_view(points, rot, trans, cols, rows, width, depth, usable, obstacle, tol_abs, tol_rel):
+    """Compiled :meth:`armor_runtime.planning.memory.ObstacleMemory` visibility test for a grid
+    whose sensors share one optics (``cols``, ``rows``: its two axes) -> ``(through, seen)``."""
+    f64 = np.float64
+    return _zone_view_jit(np.ascontiguousarray(points, f64), np.ascontiguousarray(rot, f64),
+                          np.ascontiguousarray(trans, f64), cols.sorted, cols.order, cols.mid, float(cols.half),
+                          rows.sorted, rows.order, rows.mid, float(rows.half), int(width),
+                          np.ascontiguousarray(depth, f64), np.ascontiguousarray(usable, np.bool_),
+                          np.ascontiguousarray(obstacle, np.bool_), float(tol_abs), float(tol_rel))
+
+
 def _far_points(points, env, env_r, rho, far_m):
     """(P,) bool: points farther than ``far_m`` from every moving group's bound at every step.
 
@@ -291,6 +348,12 @@ def _far_points(points, env, env_r, rho, far_m):
     return far
 
 
+class _WarmAxis:
+    """A one-zone axis (memory.py's ``_Axis`` shape) for compiling :func:`zone_view`."""
+
+    sorted, order, mid, half = np.zeros(1), np.zeros(1, np.int64), np.zeros(0), 1.0
+
+
 def point_sdf(points: np.ndarray, centers: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """``points (P, 3)``, sphere ``centers (S, 3)``, ``radius (S,)`` -> ``(P,)`` SDF, compiled (needs
     :data:`AVAILABLE`): one pass without the ``(P, S)`` temporaries of the matrix form."""
@@ -317,6 +380,8 @@ if AVAILABLE:
     _point_sdf_jit = _jit(_point_sdf, nogil=True, fastmath=_FLAGS, error_model="numpy", boundscheck=False)
     _min_sdf_jit = _jit(_min_sdf_kernel, nogil=True, fastmath=_FLAGS, error_model="numpy", boundscheck=False)
     _place_jit = _jit(_place, nogil=True, fastmath=_FLAGS, boundscheck=False)
+    _axis_index = numba.njit(inline="always", boundscheck=False)(_axis_index)
+    _zone_view_jit = _jit(_zone_view, nogil=True, boundscheck=False)
     _far_jit = _jit(_far_points, nogil=True)
 
 
@@ -355,6 +420,9 @@ class KernelCost:
         self.costs(q, point)
         self.min_sdf(q, point)
         point_sdf(point, point, np.ones(1))  # also perception's self-filter: compiled here, not in a tick
+        axis = _WarmAxis()
+        one = np.ones((1, 1))
+        zone_view(point, np.eye(3)[None], np.zeros((1, 3)), axis, axis, 1, one, one > 0, one > 0, 0.02, 0.03)  # memory
 
     def _prepare(self, q: np.ndarray, fk):
         """Sphere centres ``(k, S, 3, N)``, per-candidate group centroids ``(k, G, 3, N)``

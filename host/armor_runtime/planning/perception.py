@@ -9,7 +9,9 @@ The VL53L5CX reports the perpendicular distance (optics.py), so a zone's point i
 ``depth * (u, v, 1)`` on the zone's ray. Only valid zones of fresh (not stale) sensors within
 ``max_range_m`` are used. The **self-filter** removes points that lie on the robot's own
 body: within any collision sphere's radius plus a margin at the current joint state (the
-sensors see the other arm, the torso and their own hand).
+sensors see the other arm, the torso and their own hand). The **obstacle memory** (memory.py)
+adds back what fresh zones saw in the last ``memory_s`` and no longer see, unless a zone now
+sees through it or the robot occupies it.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from armor_runtime.core.errors import ContractError
 from armor_runtime.core.settings import setting
 from armor_runtime.core.snapshot import Snapshot
 from armor_runtime.planning import costkernel
+from armor_runtime.planning.memory import ObstacleMemory, ZoneGrid
 from armor_runtime.robot.model import RobotModel
 from armor_runtime.sensors.constellation import Constellation
 
@@ -36,6 +39,13 @@ class PerceptionConfig:
     # price is that an obstacle within 3 cm of a sphere is treated as the robot (docs/runtime.md).
     self_filter_margin_m: float = setting(0.03, ge=0, le=1)
     max_range_m: float = setting(4.0, gt=0, le=100)  # drop points farther than this from their sensor (VL53L5CX: 4 m)
+    # Remember obstacle points this long (0: off). The base frame must stand still relative to
+    # the scene for this long (memory.py); docs/runtime.md "Obstacle memory" for the measurement.
+    memory_s: float = setting(30.0, ge=0, le=600)
+    memory_voxel_m: float = setting(0.02, gt=0, le=1)  # one remembered point per voxel of this size
+    # A remembered point joins the cloud once the robot is this close to it (it stays in memory
+    # meanwhile): many times what the body moves in one tick, and far fewer points to rank.
+    memory_near_m: float = setting(0.25, gt=0, le=10)
 
 
 @dataclass(frozen=True)
@@ -49,6 +59,7 @@ class PointCloud:
     n_stale: int  # sensors left out as stale
     t: float  # the snapshot's time
     self_points: np.ndarray | None = None  # (n_self, 3) the points removed as the robot's body (for the view)
+    n_memory: int = 0  # of ``points``, remembered from earlier frames (the last ones)
 
     def __len__(self) -> int:
         return len(self.points)
@@ -58,20 +69,33 @@ class Perception:
     """Turns snapshots into point clouds for one robot model and constellation."""
 
     def __init__(self, robot: RobotModel, constellation: Constellation, self_filter_margin_m: float = 0.03,
-                 max_range_m: float = 4.0):
+                 max_range_m: float = 4.0, memory_s: float = 0.0, memory_voxel_m: float = 0.02,
+                 memory_near_m: float = 0.25):
         if robot.spheres is None:
             raise ContractError("perception's self-filter needs the robot's sphere model")
         self.robot = robot
         self.constellation = constellation
         self.margin = float(self_filter_margin_m)
         self.max_range = float(max_range_m)
+        self.memory_near = float(memory_near_m)
         self.rays = np.stack([s.optics.ray_directions() for s in constellation.sensors])  # (M, Z, 3)
         self._sensor_ids = np.arange(len(constellation))[:, None] * np.ones(self.rays.shape[1], int)
+        self.memory = None
+        if memory_s > 0:
+            optics = constellation.sensors[0].optics
+            self.memory = ObstacleMemory(ZoneGrid(self.rays, optics.width, optics.height), memory_s, memory_voxel_m,
+                                         workspace=workspace_ball(robot))
 
     @classmethod
     def from_config(cls, table: PerceptionConfig, robot: RobotModel, constellation: Constellation) -> Perception:
         """The configured perception for ``robot`` carrying ``constellation``."""
-        return cls(robot, constellation, table.self_filter_margin_m, table.max_range_m)
+        return cls(robot, constellation, table.self_filter_margin_m, table.max_range_m, table.memory_s,
+                   table.memory_voxel_m, table.memory_near_m)
+
+    def forget(self) -> None:
+        """Drop the obstacle memory (a new episode, a scene that changed while nobody looked)."""
+        if self.memory is not None:
+            self.memory.forget()
 
     def sensor_poses(self, q_frames: np.ndarray):
         """Each sensor's pose at its own joint state: ``q_frames (M, 14)`` -> ``R (M, 3, 3)``, ``t (M, 3)``."""
@@ -92,14 +116,51 @@ class Perception:
         ids = self._sensor_ids[keep]
         n_zones = len(pts)
         self_pts = pts[:0]
+        q_now = np.asarray(q_now, float)
+        centers = None
+        obstacle = keep.copy()  # zones whose point is an obstacle, not the robot
         if n_zones:
-            centers = self.robot.sphere_centers(np.asarray(q_now, float))  # (S, 3)
-            radius = self.robot.spheres.radius
-            if costkernel.AVAILABLE:  # compiled: one pass, no (P, S) temporaries
-                sdf = costkernel.point_sdf(pts, centers, radius)
-            else:
-                d2 = (pts * pts).sum(1)[:, None] + (centers * centers).sum(1)[None] - 2.0 * (pts @ centers.T)
-                sdf = (np.sqrt(np.maximum(d2, 0.0)) - radius).min(1)
-            body = sdf <= self.margin  # within a sphere's radius plus the margin (none if that is < 0)
+            centers = self.robot.sphere_centers(q_now)  # (S, 3)
+            body = self._body_sdf(pts, centers) <= self.margin
             self_pts, pts, ids = pts[body], pts[~body], ids[~body]
-        return PointCloud(pts, ids, n_zones, n_zones - len(pts), int(snap.stale.sum()), float(snap.t), self_pts)
+            obstacle[keep] = ~body
+        n_memory = 0
+        if self.memory is not None:
+            centers = self.robot.sphere_centers(q_now) if centers is None else centers
+            # A remembered point was farther than the margin from the robot when it was seen, so it
+            # is no self-return: it is dropped only once inside the sphere model, and kept in the
+            # shell the self-filter hides (where a surface the hand approaches lies).
+            extra, extra_ids, sdf = self.memory.recall(float(snap.t), pts, depth, keep, obstacle, r, t,
+                                                       lambda p: self._body_sdf(p, centers))
+            self.memory.store(float(snap.t), pts, ids)
+            near = sdf <= self.memory_near
+            n_memory = int(near.sum())
+            pts, ids = np.concatenate([pts, extra[near]]), np.concatenate([ids, extra_ids[near]])
+        return PointCloud(pts, ids, n_zones, len(self_pts), int(snap.stale.sum()), float(snap.t), self_pts,
+                          n_memory)
+
+    def _body_sdf(self, pts: np.ndarray, centers: np.ndarray) -> np.ndarray:
+        """``(P,)`` each point's distance to the robot's sphere model with sphere centres ``centers``."""
+        if not len(pts):
+            return np.zeros(0)
+        radius = self.robot.spheres.radius
+        if costkernel.AVAILABLE:  # compiled: one pass, no (P, S) temporaries
+            sdf = costkernel.point_sdf(pts, centers, radius)
+        else:
+            d2 = (pts * pts).sum(1)[:, None] + (centers * centers).sum(1)[None] - 2.0 * (pts @ centers.T)
+            sdf = (np.sqrt(np.maximum(d2, 0.0)) - radius).min(1)
+        return sdf
+
+
+def workspace_ball(robot: RobotModel, samples: int = 1000, slack_m: float = 0.05) -> tuple[np.ndarray, float]:
+    """A ball holding every moving collision sphere at any joint state within the limits.
+
+    Estimated from random joint states (seeded: the same ball every start) plus ``slack_m`` for
+    the extremes the samples miss; outside it no arm motion can touch a point."""
+    rng = np.random.default_rng(0)
+    q = rng.uniform(robot.lower, robot.upper, (samples, len(robot.lower)))
+    moving = robot.moving_links()[robot.spheres.link]
+    centers = robot.sphere_centers(q)[:, moving].reshape(-1, 3)
+    mid = (centers.min(0) + centers.max(0)) / 2
+    reach = np.sqrt(((centers - mid) ** 2).sum(1)).max() + robot.spheres.radius[moving].max() + slack_m
+    return mid, float(reach)

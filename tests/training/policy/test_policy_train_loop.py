@@ -14,6 +14,7 @@ import pytest
 import torch
 from policy_fixtures import write_dataset
 
+from armor_runtime.core.errors import InputError
 from armor_train.cli import main
 from armor_train.policy import train as train_mod
 from armor_train.policy.configuration_act import preset
@@ -108,3 +109,22 @@ def test_kl_warmup_and_free_bits():
     kl_only = ACTObjective(p)(**b, beta=1.0)
     (kl_only["loss"] - kl_only["l1"]).backward()
     assert float(p.vae_head.weight.grad.abs().sum()) == 0  # ... but the KL term below the floor does not
+
+
+def test_latent_dropout_decodes_from_the_prior_in_training_only():
+    """With latent dropout the dropped samples' z is a prior sample, so their L1 carries no
+    gradient to the behaviour encoder: the decoder has to do without what the posterior saw."""
+    b = {"qpos": torch.zeros(8, 14), "goal": torch.zeros(8, 14), "depth": torch.ones(8, 4, 8, 8),
+         "valid": torch.ones(8, 4, 8, 8), "actions": torch.randn(8, 5, 14, generator=torch.Generator().manual_seed(1))}
+
+    def l1_grad_to_encoder(dropout: float, training: bool) -> float:
+        torch.manual_seed(0)
+        p = ACTPolicy(preset("tiny", n_sensors=4, chunk=5, latent_dropout=dropout)).train(training)
+        ACTObjective(p)(**b, beta=1.0)["l1"].backward()
+        return float(p.vae_head.weight.grad.abs().sum())
+
+    assert l1_grad_to_encoder(0.0, True) > 0
+    assert l1_grad_to_encoder(0.999, True) == 0  # every sample decoded from the prior
+    assert l1_grad_to_encoder(0.999, False) > 0  # validation keeps the posterior
+    with pytest.raises(InputError, match="latent_dropout"):
+        preset("tiny", latent_dropout=1.0)

@@ -139,7 +139,7 @@ class RuntimeMethod:
         self.blind = blind
 
     def reset(self) -> None:
-        pass
+        self.runtime.perception.forget()  # an episode's obstacles must not appear in the next one
 
     def decide(self, snap: Snapshot, history: JointHistory, goal, now: float) -> Decision:
         if self.blind:
@@ -220,9 +220,13 @@ class RRTMethod(TrajectoryMethod):
                  seed: int = 0):
         from ..baselines.sampling import SamplingPlanner
 
-        super().__init__(robot, chunk, dt)
         self.perception = perception
+        super().__init__(robot, chunk, dt)
         self.planner = SamplingPlanner(robot, horizon=chunk, time_limit_s=time_limit_s, seed=seed)
+
+    def reset(self) -> None:
+        super().reset()
+        self.perception.forget()  # the same obstacle memory as the runtime's, one episode at a time
 
     def decide(self, snap, history, goal, now) -> Decision:
         from scipy.spatial import cKDTree

@@ -93,6 +93,11 @@ class ACTConfig:
     #: Linear KL annealing: the KL weight ramps from 0 to kl_weight over this many optimiser
     #: steps (0: the full weight from the start, as ACT).
     kl_warmup_steps: int = 0
+    #: Latent dropout: the share of training samples whose posterior z is replaced by a prior
+    #: sample. The posterior sees the expert chunk, so a decoder can read the detour from z
+    #: instead of from the sensors, and at run time z carries nothing; on the dropped samples it
+    #: must predict from the observation alone (0: off, as ACT).
+    latent_dropout: float = 0.0
     #: AdamW learning rate and weight decay (ACT: 1e-5 and 1e-4; 1e-5 needs thousands of
     #: epochs, so our presets use a larger rate with the small data we can generate here).
     lr: float = 1e-4
@@ -126,6 +131,8 @@ class ACTConfig:
             raise bad("dropout", f"must be in [0, 1), got {self.dropout!r}")
         if self.kl_weight < 0:
             raise bad("kl_weight", f"must be >= 0, got {self.kl_weight!r}")
+        if not 0.0 <= self.latent_dropout < 1.0:
+            raise bad("latent_dropout", f"must be in [0, 1), got {self.latent_dropout!r}")
         if self.kl_free_bits < 0:
             raise bad("kl_free_bits", f"must be >= 0, got {self.kl_free_bits!r}")
         warm = self.kl_warmup_steps

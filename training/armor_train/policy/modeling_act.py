@@ -408,7 +408,8 @@ class ACTObjective(nn.Module):
     """The training loss, as a module so DistributedDataParallel can wrap it:
     ``L1(pred, target) + beta * KL_fb``, z drawn from the behaviour encoder's posterior.
 
-    ``KL_fb`` is the KL with free bits: each latent dimension's batch-mean KL counts as at
+    With ``latent_dropout`` a share of the samples decode from a prior sample instead (their
+    KL still counts). ``KL_fb`` is the KL with free bits: each latent dimension's batch-mean KL counts as at
     least ``kl_free_bits`` nats (no gradient below it), so the optimiser gains nothing by
     squeezing a dimension's information under that floor. ``kl`` in the result is the plain
     KL (what the latent carries), ``beta`` the weight passed in (annealing; default the
@@ -422,6 +423,9 @@ class ACTObjective(nn.Module):
         p = self.policy
         mu, logvar = p.encode_behaviour(qpos, actions)
         z = mu + torch.exp(0.5 * logvar) * torch.randn_like(mu)
+        if p.cfg.latent_dropout > 0 and p.training:
+            drop = torch.rand(z.shape[0], 1, device=z.device) < p.cfg.latent_dropout
+            z = torch.where(drop, torch.randn_like(z), z)  # a prior sample: nothing about this chunk
         pred = p.predict_normalised(qpos, goal, depth, valid, z)
         l1 = (pred.float() - p.normalise_actions(actions, qpos)).abs().mean()
         per_dim = kl_per_dim(mu.float(), logvar.float())
