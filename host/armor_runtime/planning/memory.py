@@ -10,8 +10,8 @@ contact and absent in the last 2.7 s (docs/runtime.md, "Obstacle memory").
 The memory keeps one point per voxel (the newest observation) in the base frame for
 ``horizon_s`` and adds back what no sensor sees now: a remembered point that a fresh zone
 measures at its own depth is left to the current frame's point (copies placed from other
-poses, each with its own noise and zone footprint, would thicken a surface in view). A remembered point is
-forgotten when
+poses, each with its own noise and zone footprint, would thicken a surface in view). A
+remembered point is forgotten when
 
 - it is older than the horizon;
 - a fresh zone now **sees through it**: the point projects into that zone and the zone
