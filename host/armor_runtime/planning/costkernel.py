@@ -38,6 +38,8 @@ runs at start-up, never in a tick.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from armor_runtime.planning.ranker import candidate_balls, thin_far
@@ -348,12 +350,6 @@ def _far_points(points, env, env_r, rho, far_m):
     return far
 
 
-class _WarmAxis:
-    """A one-zone axis (memory.py's ``_Axis`` shape) for compiling :func:`zone_view`."""
-
-    sorted, order, mid, half = np.zeros(1), np.zeros(1, np.int64), np.zeros(0), 1.0
-
-
 def point_sdf(points: np.ndarray, centers: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """``points (P, 3)``, sphere ``centers (S, 3)``, ``radius (S,)`` -> ``(P,)`` SDF, compiled (needs
     :data:`AVAILABLE`): one pass without the ``(P, S)`` temporaries of the matrix form."""
@@ -420,7 +416,7 @@ class KernelCost:
         self.costs(q, point)
         self.min_sdf(q, point)
         point_sdf(point, point, np.ones(1))  # also perception's self-filter: compiled here, not in a tick
-        axis = _WarmAxis()
+        axis = SimpleNamespace(sorted=np.zeros(1), order=np.zeros(1, np.int64), mid=np.zeros(0), half=1.0)  # one zone
         one = np.ones((1, 1))
         zone_view(point, np.eye(3)[None], np.zeros((1, 3)), axis, axis, 1, one, one > 0, one > 0, 0.02, 0.03)  # memory
 

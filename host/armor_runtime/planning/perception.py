@@ -117,16 +117,14 @@ class Perception:
         n_zones = len(pts)
         self_pts = pts[:0]
         q_now = np.asarray(q_now, float)
-        centers = None
+        centers = self.robot.sphere_centers(q_now) if n_zones or self.memory is not None else None  # (S, 3)
         obstacle = keep.copy()  # zones whose point is an obstacle, not the robot
         if n_zones:
-            centers = self.robot.sphere_centers(q_now)  # (S, 3)
             body = self._body_sdf(pts, centers) <= self.margin
             self_pts, pts, ids = pts[body], pts[~body], ids[~body]
             obstacle[keep] = ~body
         n_memory = 0
         if self.memory is not None:
-            centers = self.robot.sphere_centers(q_now) if centers is None else centers
             # A remembered point was farther than the margin from the robot when it was seen, so it
             # is no self-return: it is dropped only once inside the sphere model, and kept in the
             # shell the self-filter hides (where a surface the hand approaches lies).
