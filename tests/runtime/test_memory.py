@@ -229,3 +229,28 @@ def test_the_compiled_view_test_equals_the_numpy_one(rays, w, h, monkeypatch):
     plain = mem._view(pts, depth, usable, obstacle, rot, trans)
     assert all((a == b).all() for a, b in zip(compiled, plain, strict=True))
     assert compiled[0].any() and compiled[1].any() and (~compiled[0] & ~compiled[1]).any()
+
+
+def _depth_seeing(per, q, target):
+    """A snapshot in which one zone of one fresh sensor sees ``target`` (the nearest zone ray)."""
+    r, t = per.sensor_poses(np.tile(q, (40, 1)))
+    local = (target[None, None] - t[:, None, :]) @ r  # (M, 1, 3)
+    zones = per.memory.grid.zones(local)[:, 0]
+    m = int(np.nonzero(zones >= 0)[0][0])
+    depth = np.zeros((40, 64), np.float32)
+    valid = np.zeros((40, 64), bool)
+    depth[m, zones[m]], valid[m, zones[m]] = local[m, 0, 2], True
+    return Snapshot(1.0, depth, valid, np.full(40, 1.0), np.zeros(40), np.zeros(40, bool), seq=1)
+
+
+@pytest.mark.parametrize("gap", [0.045, 0.15])
+def test_only_points_seen_clear_of_the_robot_are_remembered(robot, tof40, q, gap):
+    """A point just outside the self-filter may be a self-return placed a little off (timing,
+    calibration); remembered, it would stay beside the arm, so it is used now and not stored."""
+    per = _memory_perception(robot, tof40)
+    target, _ = _outward_point(robot, q, gap)
+    cloud = per.cloud(_depth_seeing(per, q, target), np.tile(q, (40, 1)), q)
+    assert len(cloud) == 1
+    seen_gap = per._body_sdf(cloud.points, robot.sphere_centers(q))[0]
+    assert per.margin < seen_gap and (seen_gap < per.memory_min_gap) == (gap < 0.06)  # the precondition
+    assert len(per.memory) == (0 if seen_gap < per.memory_min_gap else 1)

@@ -153,7 +153,8 @@ class ObstacleMemory:
         return self.points[hidden], self.sensor[hidden], sdf[hidden]
 
     def store(self, t: float, points: np.ndarray, sensor: np.ndarray) -> None:
-        """Add this frame's points (they replace older points of the same voxels)."""
+        """Add this frame's points (they replace older points of the same voxels). Perception
+        passes only points seen clear of the robot (``memory_min_gap_m``)."""
         points, sensor = np.asarray(points, float), np.asarray(sensor, int)
         if self.workspace is not None and len(points):
             near = ((points - self.workspace[0]) ** 2).sum(1) <= self.workspace[1] ** 2

@@ -46,6 +46,9 @@ class PerceptionConfig:
     # A remembered point joins the cloud once the robot is this close to it (it stays in memory
     # meanwhile): many times what the body moves in one tick, and far fewer points to rank.
     memory_near_m: float = setting(0.25, gt=0, le=10)
+    # Only points at least this far from the robot when seen are remembered: nearer ones may be
+    # self-returns placed a little off (timing, calibration), and a remembered one would stay.
+    memory_min_gap_m: float = setting(0.06, ge=0, le=1)
 
 
 @dataclass(frozen=True)
@@ -70,7 +73,7 @@ class Perception:
 
     def __init__(self, robot: RobotModel, constellation: Constellation, self_filter_margin_m: float = 0.03,
                  max_range_m: float = 4.0, memory_s: float = 0.0, memory_voxel_m: float = 0.02,
-                 memory_near_m: float = 0.25):
+                 memory_near_m: float = 0.25, memory_min_gap_m: float = 0.06):
         if robot.spheres is None:
             raise ContractError("perception's self-filter needs the robot's sphere model")
         self.robot = robot
@@ -78,6 +81,7 @@ class Perception:
         self.margin = float(self_filter_margin_m)
         self.max_range = float(max_range_m)
         self.memory_near = float(memory_near_m)
+        self.memory_min_gap = float(memory_min_gap_m)
         self.rays = np.stack([s.optics.ray_directions() for s in constellation.sensors])  # (M, Z, 3)
         self._sensor_ids = np.arange(len(constellation))[:, None] * np.ones(self.rays.shape[1], int)
         self.memory = None
@@ -90,7 +94,7 @@ class Perception:
     def from_config(cls, table: PerceptionConfig, robot: RobotModel, constellation: Constellation) -> Perception:
         """The configured perception for ``robot`` carrying ``constellation``."""
         return cls(robot, constellation, table.self_filter_margin_m, table.max_range_m, table.memory_s,
-                   table.memory_voxel_m, table.memory_near_m)
+                   table.memory_voxel_m, table.memory_near_m, table.memory_min_gap_m)
 
     def forget(self) -> None:
         """Drop the obstacle memory (a new episode, a scene that changed while nobody looked)."""
@@ -119,9 +123,11 @@ class Perception:
         q_now = np.asarray(q_now, float)
         centers = self.robot.sphere_centers(q_now) if n_zones or self.memory is not None else None  # (S, 3)
         obstacle = keep.copy()  # zones whose point is an obstacle, not the robot
+        gap = np.zeros(0)
         if n_zones:
-            body = self._body_sdf(pts, centers) <= self.margin
-            self_pts, pts, ids = pts[body], pts[~body], ids[~body]
+            gap = self._body_sdf(pts, centers)
+            body = gap <= self.margin
+            self_pts, pts, ids, gap = pts[body], pts[~body], ids[~body], gap[~body]
             obstacle[keep] = ~body
         n_memory = 0
         if self.memory is not None:
@@ -130,7 +136,8 @@ class Perception:
             # shell the self-filter hides (where a surface the hand approaches lies).
             extra, extra_ids, sdf = self.memory.recall(float(snap.t), pts, depth, keep, obstacle, r, t,
                                                        lambda p: self._body_sdf(p, centers))
-            self.memory.store(float(snap.t), pts, ids)
+            sure = gap >= self.memory_min_gap
+            self.memory.store(float(snap.t), pts[sure], ids[sure])
             near = sdf <= self.memory_near
             n_memory = int(near.sum())
             pts, ids = np.concatenate([pts, extra[near]]), np.concatenate([ids, extra_ids[near]])
