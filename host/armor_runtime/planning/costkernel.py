@@ -27,8 +27,9 @@ cost, no thinning unless point weights are given): for every step ``t`` and poin
 
 Stage 2 exists because stage 1's ball spans every candidate's pose: with 32 diverse candidates
 it kept about three times more sphere pairs than the candidates need (``bench_ranker``). Sphere
-centres and group centroids are placed from the link poses by a compiled loop too; the numpy
-gather it replaced took longer than the ranking.
+centres, group centroids and the per-step balls are placed from the link poses by one
+compiled pass that reads the forward kinematics' strided output in place; the numpy gather,
+transposes and reductions it replaced took longer than the ranking.
 
 ``numba`` is optional (the ``[fast]`` extra; wheels for x86-64 and aarch64, i.e. the Jetson):
 :data:`AVAILABLE` says whether the kernel can run. The first call compiles (about 2 s, then
@@ -42,7 +43,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from armor_runtime.planning.ranker import candidate_balls, thin_far
+from armor_runtime.planning.ranker import thin_far
 
 try:  # optional: the runtime falls back to the numpy fast path without it
     import numba
@@ -57,24 +58,47 @@ _PRUNE_SLACK32 = 1e-4  # m: the float32 per-candidate bounds (rounding ~1e-6 m a
 
 
 def _place(rot, trans, sphere_link, sphere_local, group_link, group_local):
-    """Link poses ``rot (B, L, 3, 3)``, ``trans (B, L, 3)`` -> the moving spheres' centres
-    ``(B, S, 3)`` (kernel order) and the groups' centroids ``(B, G, 3)``."""
-    b = rot.shape[0]
+    """Link poses ``rot (N, k, L, 3, 3)``, ``trans (N, k, L, 3)`` -> what the kernels read, in their
+    layouts: the moving spheres' centres ``(k, S, 3, N)`` (kernel order, candidates innermost),
+    the groups' centroids per candidate ``(k, G, 3, N)`` (float32: pruning only) and, per step
+    and group, the ball around all N centroids: centre ``(k, 3, G)``, radius ``(k, G)``.
+    One pass: the numpy transposes and reductions it replaced took longer than the placing."""
+    n, k = rot.shape[0], rot.shape[1]
     ns, ng = sphere_link.shape[0], group_link.shape[0]
-    ctr = np.empty((b, ns, 3))
-    gc = np.empty((b, ng, 3))
-    for c in range(b):
+    ctr = np.empty((k, ns, 3, n))
+    gcn = np.empty((k, ng, 3, n), np.float32)
+    env = np.empty((k, 3, ng))
+    env_r = np.empty((k, ng))
+    gc = np.empty((3, n))
+    for t in range(k):
         for s in range(ns):
             li = sphere_link[s]
+            lx, ly, lz = sphere_local[s, 0], sphere_local[s, 1], sphere_local[s, 2]
             for a in range(3):
-                ctr[c, s, a] = (trans[c, li, a] + rot[c, li, a, 0] * sphere_local[s, 0]
-                                + rot[c, li, a, 1] * sphere_local[s, 1] + rot[c, li, a, 2] * sphere_local[s, 2])
+                for c in range(n):
+                    ctr[t, s, a, c] = (trans[c, t, li, a] + rot[c, t, li, a, 0] * lx
+                                       + rot[c, t, li, a, 1] * ly + rot[c, t, li, a, 2] * lz)
         for g in range(ng):
             li = group_link[g]
+            lx, ly, lz = group_local[g, 0], group_local[g, 1], group_local[g, 2]
             for a in range(3):
-                gc[c, g, a] = (trans[c, li, a] + rot[c, li, a, 0] * group_local[g, 0]
-                               + rot[c, li, a, 1] * group_local[g, 1] + rot[c, li, a, 2] * group_local[g, 2])
-    return ctr, gc
+                lo, hi = np.inf, -np.inf
+                for c in range(n):
+                    v = (trans[c, t, li, a] + rot[c, t, li, a, 0] * lx
+                         + rot[c, t, li, a, 1] * ly + rot[c, t, li, a, 2] * lz)
+                    gc[a, c] = v
+                    gcn[t, g, a, c] = v
+                    lo = min(lo, v)
+                    hi = max(hi, v)
+                env[t, a, g] = 0.5 * (lo + hi)
+            r2 = 0.0
+            for c in range(n):
+                dx = gc[0, c] - env[t, 0, g]
+                dy = gc[1, c] - env[t, 1, g]
+                dz = gc[2, c] - env[t, 2, g]
+                r2 = max(r2, dx * dx + dy * dy + dz * dz)
+            env_r[t, g] = np.sqrt(r2)
+    return ctr, gcn, env, env_r
 
 
 def _group_min2(ctr, t, s0, s1, px, py, pz, best2):
@@ -424,17 +448,10 @@ class KernelCost:
         """Sphere centres ``(k, S, 3, N)``, per-candidate group centroids ``(k, G, 3, N)``
         (float32, pruning only) and the ball around all candidates' centroids per step and
         group: centre ``(k, 3, G)``, radius ``(k, G)``."""
-        n, k = q.shape[:2]
         rot, trans = fk if fk is not None else self.robot.forward_kinematics(q)
-        nl = rot.shape[2]
-        ctr, gc = _place_jit(np.ascontiguousarray(rot).reshape(n * k, nl, 3, 3),
-                             np.ascontiguousarray(trans).reshape(n * k, nl, 3), self.sphere_link,
-                             self.sphere_local, self.group_link, self.group_local)
-        ctr = np.ascontiguousarray(ctr.reshape(n, k, -1, 3).transpose(1, 2, 3, 0))
-        gc = gc.reshape(n, k, -1, 3)
-        gcn = np.ascontiguousarray(gc.transpose(1, 2, 3, 0), np.float32)
-        env, env_r = candidate_balls(gc)
-        return ctr, gcn, np.ascontiguousarray(env.transpose(0, 2, 1)), env_r
+        # FK's strided views, read in place: a contiguous copy took longer than the placing itself
+        return _place_jit(np.asarray(rot, np.float64), np.asarray(trans, np.float64), self.sphere_link,
+                          self.sphere_local, self.group_link, self.group_local)
 
     def costs(self, q: np.ndarray, points: np.ndarray, fk=None) -> tuple[np.ndarray, np.ndarray]:
         """``q (N, k, 14)``, ``points (P, 3)`` -> ``cost (N,)``, ``min_sdf (N,)`` (float64)."""
