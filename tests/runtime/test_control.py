@@ -110,6 +110,23 @@ def test_each_hold_case_holds_with_its_reason_logged(runtime, robot, tof40, capl
         np.testing.assert_array_equal(cmd.positions, np.zeros((1, 14)))  # the current pose
 
 
+def test_a_wall_closer_than_the_clearance_margin_is_a_dead_end_that_says_so(model_path, robot, tof40):
+    """``[ranker] clearance_m``: candidates that pass a wall but come within the margin do not
+    move the robot; the hold reason names the margin (the same wall without one is passed)."""
+    snap = _wall_snapshot(robot, tof40, 0.6)  # the hands stop at x = 0.41 m: clear, by less than 0.3 m
+
+    def tick(margin):
+        cfg = config_from_dict({"planner": {"model": str(model_path), "candidates": 6, "latent_scale": 0.5},
+                                "ranker": {"clearance_m": margin}})
+        return Runtime.from_config(cfg).tick(snap, _history(), GOAL, 10.0, clock=_frozen)
+
+    near = tick(0.3)
+    assert near.command.hold and near.command.reason.startswith("every candidate collides or comes within 0.300 m")
+    assert (near.ranking.min_sdf > 0).all() and not near.ranking.collided.any()
+    far = tick(0.0)
+    assert not far.command.hold and far.ranking.winner is not None
+
+
 def test_a_dead_end_that_also_misses_its_deadline_counts_one_hold(runtime, robot, tof40):
     """One tick sends one command: a dead end's hold replaced by the deadline's hold is one hold, not two
     (the demo's hold share and the service status count commands sent)."""

@@ -151,6 +151,30 @@ def test_every_candidate_colliding_gives_no_winner(robot):
     assert r.winner is None and r.collided.all() and not r.eligible.any()
 
 
+def test_a_clearance_margin_passes_over_candidates_that_come_too_close(robot):
+    """``[ranker] clearance_m``: a candidate clear by less than the margin never wins, and
+    when none clears it there is no winner, although nothing is a collision."""
+    q = _line_candidates(robot, np.zeros(14), [0.0, 0.4])
+    hand = robot.hand_positions(q[0, 5])[0]
+    out = hand - robot.hand_positions(q[0, 5])[1]
+    out /= np.linalg.norm(out)  # away from the other hand: outward from the body
+    lo, hi = 0.0, 0.5  # bisect the distance along it at which candidate 0 clears the point by 5 mm
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        sdf = exact_costs(robot.sphere_centers(q[:1]), robot.spheres.radius, (hand + mid * out)[None])[1][0]
+        lo, hi = (mid, hi) if sdf < 0.005 else (lo, mid)
+    pts = (hand + hi * out)[None]
+    plain = Ranker(robot, "exact", goal_slack=0.1)
+    _, min_sdf = plain.costs(q, pts)
+    assert 0 < min_sdf[0] < 0.01 < min_sdf[1]
+    goal = q[0, -1]
+    assert plain.rank(q, pts, goal).winner == 0  # the only one that reaches the goal, clear by 5 mm
+    r1 = Ranker(robot, "exact", goal_slack=0.1, clearance_m=0.01).rank(q, pts, goal)
+    assert r1.winner == 1 and r1.eligible.tolist() == [False, True]
+    r2 = Ranker(robot, "exact", goal_slack=0.1, clearance_m=0.5).rank(q, pts, goal)
+    assert r2.winner is None and not r2.collided.any()
+
+
 def test_goal_filter_prefers_candidates_that_still_reach_the_goal():
     cost = np.array([5.0, 1.0, 3.0])
     min_sdf = np.array([0.1, 0.1, 0.1])

@@ -8,9 +8,11 @@ over every sphere, fixed bodies included).
 **Selection rule** (:func:`select`), the same for both implementations:
 
 1. A candidate whose smallest SDF over all steps and points is ``<= 0`` *collides*. Its SDF is
-   clamped at ``eps`` (so the sum stays finite) and it is flagged; a colliding candidate never
-   wins while any clear one exists. When every candidate collides there is no winner and
-   safety holds.
+   clamped at ``eps`` (so the sum stays finite) and it is flagged. Only a *clear* candidate can
+   win: one whose smallest SDF exceeds the :class:`Ranker`'s ``clearance_m`` (0 in
+   :func:`select` itself; 2 cm from ``[ranker]``, because the cloud samples surfaces about
+   2 cm apart near the hands and a sphere can sink between the samples). When no candidate
+   is clear there is no winner and safety holds.
 2. Among clear candidates, keep those that still head for the goal: the final step's joint
    error ``|q_k - goal|`` (L2, rad) is within ``goal_slack`` of the best clear candidate's. This
    is Neural MP's goal-distance filter made relative, because a one-second chunk does not
@@ -289,6 +291,8 @@ class RankerConfig:
     # fast ranker: points beyond far_m thinned to every n-th, weight n; 1 = exact costs
     far_stride: int = setting(4, ge=1, le=64)
     far_m: float = setting(0.5, ge=0, le=10)
+    # a candidate wins only if its smallest SDF exceeds this (m): room for what the sampled cloud misses
+    clearance_m: float = setting(0.02, ge=0, le=0.5)
 
 
 class Ranker:
@@ -299,7 +303,7 @@ class Ranker:
     numpy fast path otherwise. :attr:`kind` is the one in use after that choice."""
 
     def __init__(self, robot: RobotModel, kind: str = "auto", eps: float = DEFAULT_EPS_M,
-                 goal_slack: float = 0.1, far_stride: int = 1, far_m: float = 0.5):
+                 goal_slack: float = 0.1, far_stride: int = 1, far_m: float = 0.5, clearance_m: float = 0.0):
         if kind not in KINDS:
             raise ValueError(f"ranker kind must be one of {', '.join(KINDS)}, got {kind!r}")
         from armor_runtime.planning import costkernel
@@ -310,6 +314,7 @@ class Ranker:
         self.kind = kind
         self.eps = float(eps)
         self.goal_slack = float(goal_slack)
+        self.clearance = float(clearance_m)
         self._fast = FastCost(robot, eps, far_stride=far_stride, far_m=far_m)
         self._kernel = None
         if kind == "kernel":
@@ -320,7 +325,8 @@ class Ranker:
     def from_config(cls, table: RankerConfig, robot: RobotModel, where: str = "[ranker]") -> Ranker:
         """The configured ranker; ``kind = "kernel"`` without numba is an InputError starting with ``where``."""
         try:
-            return cls(robot, table.kind, table.eps_m, table.goal_slack_rad, table.far_stride, table.far_m)
+            return cls(robot, table.kind, table.eps_m, table.goal_slack_rad, table.far_stride, table.far_m,
+                       table.clearance_m)
         except RuntimeError as e:
             raise InputError(f"{where}: {e}") from None
 
@@ -345,5 +351,5 @@ class Ranker:
     def rank(self, q: np.ndarray, points: np.ndarray, goal: np.ndarray) -> Ranking:
         """Score ``q (N, k, 14)`` against ``points (P, 3)`` and choose; ``goal (14,)``."""
         cost, min_sdf = self.costs(q, points)
-        winner, eligible, goal_error = select(cost, min_sdf, q[:, -1, :], goal, self.goal_slack)
+        winner, eligible, goal_error = select(cost, min_sdf - self.clearance, q[:, -1, :], goal, self.goal_slack)
         return Ranking(cost, min_sdf, min_sdf <= 0, goal_error, eligible, winner)

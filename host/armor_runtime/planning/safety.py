@@ -6,7 +6,7 @@ concrete. A **hold** is the current pose with zero velocity. The runtime holds w
 - there is no joint state from the controller, or it is older than ``joint_state_timeout_s``;
 - the goal is missing, not the robot's arm-joint count (14) of finite numbers, or outside the joint limits;
 - more than ``max_stale_sensors`` sensors are stale;
-- every candidate collides (no candidate has a positive SDF everywhere);
+- every candidate collides (no candidate keeps ``[ranker] clearance_m`` from every point);
 - the tick missed its deadline (the plan is older than one sensor period when it is ready).
 
 Every command that moves is clamped first to the URDF position limits (less a margin) and

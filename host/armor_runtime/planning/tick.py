@@ -167,7 +167,7 @@ class Runtime:
         traj, adopted = self.executor.shape(chunk, q_now, t_plan)
         if traj is not chunk:
             sdf = self.ranker.min_sdf(traj[None], cloud.points)
-            if not sdf[0] > 0:  # the shaped trajectory was never ranked: it must be clear too
+            if not sdf[0] > self.ranker.clearance:  # the shaped trajectory was never ranked: it must be clear too
                 self.executor.fallbacks += 1
                 self.executor.drop_commitment()
                 traj, adopted = chunk, True
@@ -179,7 +179,8 @@ class Runtime:
     def _dead_end(self, snap: Snapshot, history: JointHistory, goal, q_now, cloud: PointCloud, cands,
                   ranking) -> Command:
         """Every candidate collides: hold, and after ``recovery.after_s`` try a checked way out."""
-        closest = f"every candidate collides (closest SDF {float(ranking.min_sdf.max()):+.3f} m)"
+        margin = f" or comes within {self.ranker.clearance:.3f} m" if self.ranker.clearance > 0 else ""
+        closest = f"every candidate collides{margin} (closest SDF {float(ranking.min_sdf.max()):+.3f} m)"
         rec = self.recovery
         if not rec.due(snap.t, goal):
             wait = f"; recovery in {rec.waiting_s(snap.t):.1f} s" if rec.enabled else ""
