@@ -48,6 +48,10 @@ def test_demo_loop_runs_closed_and_writes_its_files(demo_run):
     assert s["moving_ticks"] > 0
     assert s["hand_travel_m"] > 0.05
     assert any(g["final_hand_error_m"] < g["start_hand_error_m"] - 0.02 for g in s["goals"])
+    # a goal the hands were already at when it was sent is told apart from one a move reached
+    for g in s["goals"]:
+        assert g["already_there"] == (g["reached"] and g["start_hand_error_m"] <= 0.10)
+    assert s["goals_reached_by_moving"] == sum(g["reached"] and not g["already_there"] for g in s["goals"])
     cmds = (out / "commands.jsonl").read_text().splitlines()
     assert len(cmds) == s["ticks"]
     assert any(not json.loads(c)["hold"] for c in cmds)

@@ -103,9 +103,8 @@ def _run(args, view) -> int:
         print(f"  last hold: {s['last_hold_reason']}")
     print(f"  model {s['model']} ({s['candidates']} candidates); "
           f"{s['sensor_frames_applied']}/{s['sensor_frames_sent']} sensor frames ingested")
-    print(f"  goals reached {s['goals_reached']}/{s['goals_total']}: "
-          + ", ".join(f"{g['name']} {'yes' if g['reached'] else 'no'} ({g['time_s']:.1f} s, "
-                      f"hand {g['final_hand_error_m']:.2f} m)" for g in s["goals"]))
+    print(f"  goals reached {s['goals_reached']}/{s['goals_total']} ({s['goals_reached_by_moving']} by moving): "
+          + ", ".join(_goal_line(g) for g in s["goals"]))
     print(f"  collisions: {s['contact_events']} contacts over {s['collision_frames']} of {s['world_frames']} frames"
           f" (deepest {s['max_penetration_m'] * 1e3:.0f} mm); min clearance {s['min_clearance_m']:.3f} m")
     if s["hold_share"] is not None:
@@ -119,3 +118,9 @@ def _run(args, view) -> int:
     if view is not None:
         view.linger()
     return 0 if res.ok else 1
+
+
+def _goal_line(g: dict) -> str:
+    if g["already_there"]:  # say so: a goal the hands were already at is no evidence the robot can reach it
+        return f"{g['name']} yes, already within reach when sent (hand {g['start_hand_error_m']:.2f} m)"
+    return f"{g['name']} {'yes' if g['reached'] else 'no'} ({g['time_s']:.1f} s, hand {g['final_hand_error_m']:.2f} m)"

@@ -79,6 +79,7 @@ class GoalResult:
     time_s: float
     start_hand_error_m: float  # the farther hand's distance to its goal position when the goal was sent
     final_hand_error_m: float
+    already_there: bool = False  # reached because the hands were within reach when it was sent: no move made it
 
 
 HOLD_SHARE_TARGET = 0.10  # issue #15: the robot holds in at most 10 % of the ticks
@@ -257,7 +258,8 @@ def run_demo(cfg: DemoConfig) -> DemoResult:
                                  "collisions": world.stats.collision_frames})
             reached = err <= cfg.reach_m
             if reached or now - state["goal_t0"] > cfg.goal_timeout_s:
-                goal_results.append(GoalResult(goals[i].name, reached, now - state["goal_t0"], state["err0"], err))
+                goal_results.append(GoalResult(goals[i].name, reached, now - state["goal_t0"], state["err0"], err,
+                                               reached and state["err0"] <= cfg.reach_m))
                 state["goal"] = i + 1
                 if state["goal"] < len(goals):
                     state["goal_t0"] = now
@@ -344,6 +346,8 @@ def run_demo(cfg: DemoConfig) -> DemoResult:
         "tick_p50_ms": tick.percentile(50) * 1e3, "tick_p99_ms": tick.percentile(99) * 1e3,
         "latency_ms_median": float(np.nanmedian(lat) * 1e3),
         "goals": [asdict(g) for g in goal_results], "goals_reached": sum(g.reached for g in goal_results),
+        # a goal reached only because an earlier move (or a failed one) left the hands within reach of it
+        "goals_reached_by_moving": sum(g.reached and not g.already_there for g in goal_results),
         "goals_total": len(goals), "hand_travel_m": state["travel"],
         "collision_frames": ws.collision_frames, "contact_events": ws.contact_events,
         "max_penetration_m": ws.max_penetration_m, "min_clearance_m": ws.min_clearance_m,
