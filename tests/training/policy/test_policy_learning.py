@@ -31,23 +31,34 @@ def test_tiny_model_overfits_tiny_dataset(tmp_path):
     assert abs(_l1(policy, b, mu.detach()) - _l1(policy, b, z0)) < 0.02
 
 
-def test_z_selects_the_mode_of_bimodal_data(tmp_path):
-    write_dataset(tmp_path, 48, kind="bimodal")
-    policy, b, terms = fit(tmp_path, 250, kl_weight=0.01)
+def _bimodal_checks(directory, seed: int) -> dict[str, bool]:
+    """What a latent that carries the mode gives, for one training seed."""
+    policy, b, terms = fit(directory, 250, seed=seed, kl_weight=0.01)
     with torch.no_grad():
         mu, _ = policy.encode_behaviour(b["qpos"], b["actions"])
-    # The mode is not in the observation: the posterior must carry it (KL well above 0)
-    # and reconstruct far better than the prior mean, which can only hedge between modes.
-    assert terms["kl"] > 0.5
-    assert _l1(policy, b, mu) < 0.7 * _l1(policy, b, torch.zeros_like(mu))
-    # Different z from the prior give different chunks, and both modes appear.
     direction = torch.linspace(-1, 1, 14)
     with torch.no_grad():
         chunks = policy(b["qpos"][:1], b["goal"][:1], b["depth"][:1], b["valid"][:1],
                         torch.randn(64, 32, generator=torch.Generator().manual_seed(1)))
     side = ((chunks - b["qpos"][:1, None]).mean(1) * direction).sum(-1)  # + mode > 0, - mode < 0
-    assert 0.05 < float((side > 0).float().mean()) < 0.95
-    assert float(side.max() - side.min()) > 1.0  # the modes are +-1.6 apart on this axis
-    # So the best of 32 candidates is much closer to the expert than the z = 0 chunk.
-    q = candidate_quality(policy, PolicyDataset(tmp_path, "train"), n=32)
-    assert q["mae_best_of_n"] < 0.7 * q["mae_z0"] and q["spread"] > 0.05
+    q = candidate_quality(policy, PolicyDataset(directory, "train"), n=32)
+    return {
+        # the mode is not in the observation: the posterior must carry it (KL well above 0) and
+        # reconstruct far better than the prior mean, which can only hedge between modes
+        "kl": terms["kl"] > 0.5,
+        "posterior": _l1(policy, b, mu) < 0.7 * _l1(policy, b, torch.zeros_like(mu)),
+        # different z from the prior give different chunks, and both modes appear
+        "both_modes": 0.05 < float((side > 0).float().mean()) < 0.95,
+        "apart": float(side.max() - side.min()) > 1.0,  # the modes are +-1.6 apart on this axis
+        # so the best of 32 candidates is much closer to the expert than the z = 0 chunk
+        "best_of_n": q["mae_best_of_n"] < 0.7 * q["mae_z0"] and q["spread"] > 0.05,
+    }
+
+
+def test_z_selects_the_mode_of_bimodal_data(tmp_path):
+    """Whether 250 steps place both modes under the prior depends on the seed and on the CPU's
+    float arithmetic (seed 0 did on one machine and not on another): the recipe must give
+    every property in at least two of three seeds."""
+    write_dataset(tmp_path, 48, kind="bimodal")
+    runs = {seed: _bimodal_checks(tmp_path, seed) for seed in (0, 1, 2)}
+    assert sum(all(r.values()) for r in runs.values()) >= 2, runs

@@ -4,6 +4,7 @@ candidate diversity on bimodal data, the measure and card commands end to end.""
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from policy_fixtures import fit, write_dataset
@@ -11,6 +12,8 @@ from policy_fixtures import fit, write_dataset
 from armor_runtime.robot.model import RobotModel
 from armor_train.cli import main
 from armor_train.policy.measure import blind_ablation, candidate_diversity
+
+SEEDS = (0, 1, 2)
 
 
 @pytest.fixture(scope="module")
@@ -35,13 +38,21 @@ def test_blind_gap_is_zero_when_nothing_is_seen(tmp_path, robot):
 
 
 def test_diversity_separates_a_latent_that_carries_the_mode(tmp_path, robot):
+    """Over seeds: whether 250 steps of a tiny CVAE place both modes under the prior depends on
+    the seed and on the CPU's float arithmetic (seed 0 did on one machine and not on another),
+    so the claim is about the recipe, measured on the median of three seeds."""
     write_dataset(tmp_path, 48, kind="bimodal")
-    carried, b, _ = fit(tmp_path, 250, kl_weight=0.01)
+    first8 = None
+    carried = []
+    for seed in SEEDS:
+        policy, b, _ = fit(tmp_path, 250, seed=seed, kl_weight=0.01)
+        first8 = {k: v[:8] for k, v in b.items()}
+        carried.append(candidate_diversity(policy, first8, robot))
     collapsed, _, _ = fit(tmp_path, 250, kl_weight=10.0)
-    d_carried = candidate_diversity(carried, {k: v[:8] for k, v in b.items()}, robot)
-    d_collapsed = candidate_diversity(collapsed, {k: v[:8] for k, v in b.items()}, robot)
-    assert d_carried["diversity_cm"] > 3.0 and d_carried["diversity_cm"] > 5 * d_collapsed["diversity_cm"]
-    assert d_carried["candidates"] == 32 and d_carried["latent_scale"] == 1.0  # the runtime's defaults
+    d_collapsed = candidate_diversity(collapsed, first8, robot)["diversity_cm"]
+    d_carried = float(np.median([d["diversity_cm"] for d in carried]))
+    assert d_carried > 3.0 and d_carried > 5 * d_collapsed, ([d["diversity_cm"] for d in carried], d_collapsed)
+    assert carried[0]["candidates"] == 32 and carried[0]["latent_scale"] == 1.0  # the runtime's defaults
 
 
 def test_measure_and_card_commands(tmp_path, real_hash, capsys):
