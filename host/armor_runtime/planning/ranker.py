@@ -247,7 +247,8 @@ class FastCost:
 
 def candidate_balls(gc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Group centroids of every candidate ``(N, k, G, 3)`` -> per step and group a ball around all
-    N of them: centre ``(k, G, 3)`` and radius ``(k, G)``, what both cost paths prune against."""
+    N of them: centre ``(k, G, 3)`` and radius ``(k, G)``, what the numpy fast path prunes against
+    (the kernel builds the same ball in its compiled placement, ``costkernel._place``)."""
     env = 0.5 * (gc.max(0) + gc.min(0))
     return env, np.sqrt(((gc - env) ** 2).sum(-1)).max(0)
 

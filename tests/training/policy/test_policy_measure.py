@@ -42,12 +42,9 @@ def test_diversity_separates_a_latent_that_carries_the_mode(tmp_path, robot):
     the seed and on the CPU's float arithmetic (seed 0 did on one machine and not on another),
     so the claim is about the recipe, measured on the median of three seeds."""
     write_dataset(tmp_path, 48, kind="bimodal")
-    first8 = None
-    carried = []
-    for seed in SEEDS:
-        policy, b, _ = fit(tmp_path, 250, seed=seed, kl_weight=0.01)
-        first8 = {k: v[:8] for k, v in b.items()}
-        carried.append(candidate_diversity(policy, first8, robot))
+    runs = [fit(tmp_path, 250, seed=seed, kl_weight=0.01) for seed in SEEDS]
+    first8 = {k: v[:8] for k, v in runs[0][1].items()}
+    carried = [candidate_diversity(policy, first8, robot) for policy, _, _ in runs]
     collapsed, _, _ = fit(tmp_path, 250, kl_weight=10.0)
     d_collapsed = candidate_diversity(collapsed, first8, robot)["diversity_cm"]
     d_carried = float(np.median([d["diversity_cm"] for d in carried]))
