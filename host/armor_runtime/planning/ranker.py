@@ -9,8 +9,8 @@ over every sphere, fixed bodies included).
 
 1. A candidate whose smallest SDF over all steps and points is ``<= 0`` *collides*. Its SDF is
    clamped at ``eps`` (so the sum stays finite) and it is flagged. Only a *clear* candidate can
-   win: one whose smallest SDF exceeds the :class:`Ranker`'s ``clearance_m`` (0 in
-   :func:`select` itself; 2 cm from ``[ranker]``, because the cloud samples surfaces about
+   win: one whose smallest SDF exceeds ``clearance`` (0 by default in :func:`select`;
+   :class:`Ranker` passes ``[ranker] clearance_m``, 2 cm, because the cloud samples surfaces about
    2 cm apart near the hands and a sphere can sink between the samples). When no candidate
    is clear there is no winner and safety holds.
 2. Among clear candidates, keep those that still head for the goal: the final step's joint
@@ -99,13 +99,15 @@ def exact_costs(centers: np.ndarray, radius: np.ndarray, points: np.ndarray, eps
     return cost, min_sdf
 
 
-def select(cost, min_sdf, final_q, goal, goal_slack: float) -> tuple[int | None, np.ndarray, np.ndarray]:
-    """Apply the selection rule. ``final_q (N, 14)``, ``goal (14,)``.
+def select(cost, min_sdf, final_q, goal, goal_slack: float,
+           clearance: float = 0.0) -> tuple[int | None, np.ndarray, np.ndarray]:
+    """Apply the selection rule. ``final_q (N, 14)``, ``goal (14,)``; a candidate is clear when its
+    ``min_sdf`` exceeds ``clearance`` (m).
 
     Returns ``(winner or None, eligible (N,) bool, goal_error (N,))``.
     """
     cost = np.asarray(cost)
-    clear = np.asarray(min_sdf) > 0
+    clear = np.asarray(min_sdf) > clearance
     goal_error = np.linalg.norm(np.asarray(final_q, float) - np.asarray(goal, float), axis=-1)
     if not clear.any():
         return None, np.zeros(len(cost), bool), goal_error
@@ -349,8 +351,14 @@ class Ranker:
             return self._fast.costs(q, points)[1]
         return exact_costs(self.robot.sphere_centers(q), self.robot.spheres.radius, points, self.eps)[1]
 
+    def is_clear(self, min_sdf) -> np.ndarray:
+        """The selection rule's clearance test, for trajectories checked outside :meth:`rank`
+        (the executor's shaped one): ``min_sdf`` above ``clearance_m``."""
+        return np.asarray(min_sdf) > self.clearance
+
     def rank(self, q: np.ndarray, points: np.ndarray, goal: np.ndarray) -> Ranking:
         """Score ``q (N, k, 14)`` against ``points (P, 3)`` and choose; ``goal (14,)``."""
         cost, min_sdf = self.costs(q, points)
-        winner, eligible, goal_error = select(cost, min_sdf - self.clearance, q[:, -1, :], goal, self.goal_slack)
+        winner, eligible, goal_error = select(cost, min_sdf, q[:, -1, :], goal, self.goal_slack,
+                                              self.clearance)
         return Ranking(cost, min_sdf, min_sdf <= 0, goal_error, eligible, winner)

@@ -173,7 +173,7 @@ class Recovery:
                 return None, f"{len(trajs)} tried, none clear and opening clearance"
             i = int(np.argmax(np.where(ok, end_sdf, -np.inf)))
             return Way(trajs[i], strategy, float(min_sdf[i]), detail), f"clear (end clearance {end_sdf[i]:.3f} m)"
-        winner, _, _ = select(cost, min_sdf - self.clearance, trajs[:, -1], goal, self.ranker.goal_slack)
+        winner, _, _ = select(cost, min_sdf, trajs[:, -1], goal, self.ranker.goal_slack, self.clearance)
         if winner is None:
             return None, f"{len(trajs)} candidates, closest SDF {float(min_sdf.max()):+.3f} m"
         return Way(trajs[winner], strategy, float(min_sdf[winner]), detail), "clear"

@@ -167,7 +167,7 @@ class Runtime:
         traj, adopted = self.executor.shape(chunk, q_now, t_plan)
         if traj is not chunk:
             sdf = self.ranker.min_sdf(traj[None], cloud.points)
-            if not sdf[0] > self.ranker.clearance:  # the shaped trajectory was never ranked: it must be clear too
+            if not self.ranker.is_clear(sdf)[0]:  # the shaped trajectory was never ranked: it must be clear too
                 self.executor.fallbacks += 1
                 self.executor.drop_commitment()
                 traj, adopted = chunk, True
