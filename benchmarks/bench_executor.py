@@ -1,8 +1,11 @@
-"""The executors against each other: closed-loop time to reach a goal with the straight-line expert.
+"""The executors against each other: closed-loop time to reach a goal, per kind of chunk source.
 
-The planner is the free-motion expert (``sim.experts``: the chunk interpolates linearly from
-the current pose to the goal over k = 15 steps, i.e. it reaches the goal in one second), asked
-again every tick at 15 Hz with the same goal, as the runtime does. The robot is an ideal
+Four planners, each asked again every tick at 15 Hz with the same goal, as the runtime does:
+the free-motion expert (``sim.experts``: the chunk interpolates linearly from the current pose
+to the goal over k = 15 steps, i.e. it reaches the goal in one second); a chunk from rest
+(minimum-jerk pace); the expert's chunk with its first pose 0.065 rad off sideways, the shipped
+policy's first-pose guess (executor.py, ``anchor``); and the shipped policy itself (no obstacles,
+no depth, z = 0), whose open-loop reference is chunk after chunk, each from the last one's end. The robot is an ideal
 position servo at the first point of each command (what ``service.loop.virtual_joint_state``
 gives at the next tick). Each executor shapes the chunks, then ``Safety.clamp`` applies the
 URDF velocity limits, exactly as in ``Runtime.tick``.
@@ -11,7 +14,7 @@ Printed per executor over 48 start/goal pairs (random, as in the ranker benchmar
 the closed-loop time to bring both hands within 2 cm (and within the paper's 10 cm) of the
 goal's hand positions, divided by the open-loop chunk's time to do the same; how many pairs
 reached it within 3 s; and the largest joint speed over its URDF limit (must stay <= 1).
-Target: ratio <= 1.3 for the executor the runtime uses by default.
+Target: ratio <= 1.3 for the executor the runtime uses by default (retime, anchored).
 """
 
 from __future__ import annotations
@@ -44,7 +47,45 @@ def min_jerk(q, goal, k=CHUNK):
     return q + s * (goal - q)
 
 
-PLANNERS = {"straight-line expert": straight_line, "minimum-jerk chunk from rest": min_jerk}
+def guessing(q, goal, k=CHUNK):
+    """The expert's chunk with its first pose 0.065 rad off sideways, the offset fading out by its
+    end: what the shipped policy does (it sees no velocity and guesses one). The sideways
+    direction is fixed per goal, as the policy's guess is a function of the pose and goal."""
+    rng = np.random.default_rng(np.abs(goal * 1e6).astype(np.int64) % 2**31)
+    side = rng.standard_normal(len(q))
+    way = goal - q
+    side -= (side @ way) / max(way @ way, 1e-12) * way
+    offset = 0.065 * side / np.linalg.norm(side)
+    return straight_line(q, goal, k) + (1.0 - np.arange(k) / (k - 1))[:, None] * offset
+
+
+class ShippedPolicy:
+    """The shipped ONNX policy as a planner: no obstacles and no depth (every zone invalid), z = 0."""
+
+    def __init__(self):
+        from armor_runtime.planning.policy import PolicyModel
+
+        self.model = PolicyModel.load()
+        m, (h, w) = self.model.info.n_sensors, self.model.info.image_hw
+        self._empty = np.zeros((m, h, w))
+        self._z = np.zeros((1, self.model.info.latent_dim), np.float32)
+
+    def __call__(self, q, goal, k=CHUNK):
+        return self.model.run(q, goal, self._empty, self._empty, self._z)[0, :k].astype(np.float64)
+
+    def open_loop(self, q, goal, seconds=MAX_S):
+        """Chunk after chunk, each from the last one's end: the policy's own pace."""
+        out = []
+        for _ in range(int(np.ceil(seconds))):
+            c = self(q, goal)
+            out.append(c)
+            q = c[-1]
+        return np.vstack(out)
+
+
+PLANNERS = {"straight-line expert": straight_line, "minimum-jerk chunk from rest": min_jerk,
+            "expert with a sideways first-pose guess": guessing}
+VARIANTS = [(k, True) for k in KINDS] + [("retime", False)]  # (kind, anchor): retime unanchored as before
 
 
 def pairs(robot, rng, n=PAIRS):
@@ -80,30 +121,30 @@ def closed_loop(robot, safety, executor, q0, goal, max_s=MAX_S, planner=straight
     return np.array(executed)
 
 
-def compare(robot, kinds=KINDS, seed=0, planner=straight_line):
-    """Per executor: ratios per tolerance (NaN where never reached), reached counts, max speed ratio."""
+def compare(robot, variants=VARIANTS, seed=0, planner=straight_line):
+    """Per executor ``(kind, anchor)``: ratios per tolerance (NaN where never reached), max speed ratio."""
     safety = Safety(robot)
     dt = 1.0 / RATE_HZ
     cfg = ExecutorConfig()
     work = pairs(robot, np.random.default_rng(seed))
     out = {}
-    for kind in kinds:
+    for kind, anchor in variants:
         ratios = {tol: [] for tol in TOLERANCES_M}
         vmax_ratio = 0.0
         for q0, goal in work:
             ex = Executor(kind, dt, safety.vmax, CHUNK, cfg.ensemble_m, cfg.commit_steps, cfg.accel_rad_s2,
-                          cfg.decel_rad_s2)
+                          cfg.decel_rad_s2, anchor)
             run = closed_loop(robot, safety, ex, q0, goal, planner=planner)
             speeds = np.abs(np.diff(np.vstack([q0, run]), axis=0)) / dt
             vmax_ratio = max(vmax_ratio, float((speeds / robot.velocity_limit).max()))
-            open_loop = planner(q0, goal)
+            open_loop = planner.open_loop(q0, goal) if hasattr(planner, "open_loop") else planner(q0, goal)
             for tol in TOLERANCES_M:
                 i_open = first_within(robot, open_loop, goal, tol)
                 i_closed = first_within(robot, run, goal, tol)
                 if i_open is None:  # the expert itself does not get there (limits): not a pair to judge
                     continue
                 ratios[tol].append(np.nan if i_closed is None else (i_closed + 1) / (i_open + 1))
-        out[kind] = (ratios, vmax_ratio)
+        out[kind if kind != "retime" else ("retime" if anchor else "retime, no anchor")] = (ratios, vmax_ratio)
     return out
 
 
@@ -111,6 +152,7 @@ def main() -> None:
     robot = RobotModel.load()
     for name, planner in PLANNERS.items():
         _report(robot, name, planner)
+    _report(robot, "shipped policy (no obstacles, z = 0)", ShippedPolicy())
 
 
 def _report(robot, name, planner) -> None:
@@ -124,4 +166,4 @@ def _report(robot, name, planner) -> None:
             med = np.median(r[ok]) if ok.any() else np.nan
             worst = np.max(r[ok]) if ok.any() else np.nan
             parts.append(f"{tol * 100:.0f} cm: reached {ok.sum()}/{len(r)}, ratio median {med:.2f} max {worst:.2f}")
-        print(f"  {kind:8s} " + " | ".join(parts) + f" | peak joint speed {vmax_ratio:.2f} x limit")
+        print(f"  {kind:17s} " + " | ".join(parts) + f" | peak joint speed {vmax_ratio:.2f} x limit")

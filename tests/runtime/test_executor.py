@@ -5,7 +5,7 @@ import pytest
 
 from armor_runtime.core.joints import JointHistory
 from armor_runtime.core.snapshot import Snapshot
-from armor_runtime.planning.executor import KINDS, Executor
+from armor_runtime.planning.executor import KINDS, Executor, anchored
 from armor_runtime.planning.safety import Safety
 from armor_runtime.planning.tick import Runtime
 from armor_runtime.service.config import config_from_dict
@@ -162,3 +162,48 @@ def test_runtime_tick_carries_the_executor_and_reaches_the_goal_at_the_chunks_pa
         assert rt.status()["executor"] == kind
     assert ticks["retime"] <= 1.3 * (i_open + 1)
     assert ticks["replan"] > 1.3 * (i_open + 1)
+
+
+def _guessing(q, goal, offset, k=K):
+    """A chunk whose first pose is off the current pose sideways by ``offset`` (fading out by its
+    end), as the policy's is: it sees no velocity and guesses one (executor.py, ``anchor``)."""
+    return _line(q, goal, k) + (1.0 - np.arange(k) / (k - 1))[:, None] * offset
+
+
+def test_anchoring_keeps_retime_at_the_chunks_pace_when_the_first_pose_is_a_sideways_guess(robot):
+    """Without anchoring, retime runs the first segment (the guess) every tick and falls behind
+    the open-loop chunk by more than 1.3x; anchored, it keeps the pace and the chunk's last pose."""
+    safety = Safety(robot)
+    ratios = {True: [], False: []}
+    rng = np.random.default_rng(4)
+    for q0, goal in _pairs(robot, 8, seed=3):
+        side = rng.standard_normal(14)
+        way = goal - q0
+        side -= (side @ way) / (way @ way) * way
+        offset = 0.065 * side / np.linalg.norm(side)  # the shipped policy's first-pose offset (docs/runtime.md)
+        i_open = _reach_index(robot, _line(q0, goal), goal)
+        for anchor in ratios:
+            ex = Executor("retime", DT, safety.vmax, K, anchor=anchor)
+            q, out = q0.copy(), []
+            for i in range(45):
+                traj, adopted = ex.shape(_guessing(q, goal, offset), q, i * DT)
+                pos, vel, _ = safety.clamp(traj, q, DT)
+                ex.sent(i * DT, pos, vel, adopted)
+                q = pos[0].copy()
+                out.append(q)
+            i = _reach_index(robot, np.array(out), goal)
+            ratios[anchor].append(np.inf if i is None else (i + 1) / (i_open + 1))
+    assert max(ratios[True]) <= 1.3
+    assert np.median(ratios[False]) > 1.3  # the stall anchoring removes (the check can fail)
+
+
+def test_an_anchored_chunk_starts_at_the_current_pose_and_ends_at_its_own_last_pose():
+    rng = np.random.default_rng(5)
+    q = rng.standard_normal(14)
+    chunk = rng.standard_normal((K, 14))
+    out = anchored(chunk, q)
+    np.testing.assert_allclose(out[0], q)
+    np.testing.assert_allclose(out[-1], chunk[-1])
+    # the motion within the chunk is kept but for the offset spread evenly over its steps
+    np.testing.assert_allclose(np.diff(out, axis=0) - np.diff(chunk, axis=0),
+                               np.repeat(((chunk[0] - q) / (K - 1))[None], K - 1, 0))

@@ -22,6 +22,14 @@ re-planned). Four ways to execute, chosen by ``[executor] kind``:
   the chunk's peak pace at ``accel`` and brakes at ``decel`` so as to stop exactly at the
   chunk's last pose (a goal reached, or an emergency-stop pose the policy chose). Every joint
   stays within its velocity limit by slowing the whole step, so the path is unchanged.
+  With ``anchor`` (default) the path starts at the current pose: the chunk's offset at its
+  first pose is faded out linearly over the chunk (its last pose is kept). Why: the policy
+  sees poses, not velocities, so its first pose is a guess at where a moving arm will be one
+  step on, the data's typical speed in a direction of its own. The shipped policy's first
+  pose lies about 0.065 rad from the current one at 0.4-0.6 cosine to the way to the goal,
+  while the rest of the chunk heads for the goal (cosine 0.95). Run as a path, that first
+  segment was all the robot ever executed of each chunk, and in the demo it stalled 0.2 m
+  short of *reach forward* while moving every tick (docs/runtime.md, "Executor").
 
 Whatever the executor emits (other than the winner itself) is a trajectory the ranker has not
 scored; :class:`~armor_runtime.planning.tick.Runtime` re-checks it against the tick's cloud and uses
@@ -50,13 +58,14 @@ class ExecutorConfig:
     decel_rad_s2: float = setting(6.0, gt=0, le=1000)  # retime: braking to stop at the chunk's last pose
     ensemble_m: float = setting(0.1, ge=0, le=10)  # ensemble: weight exp(-m * i), i = 0 the oldest chunk
     commit_steps: int = setting(5, ge=1, le=1000)  # commit: steps executed before a new chunk is taken
+    anchor: bool = True  # retime: the path starts at the current pose (the first pose's offset fades out)
 
 
 class Executor:
     """Keeps what was commanded and shapes the next command. ``vmax (14,)`` rad/s, ``dt`` s."""
 
     def __init__(self, kind: str, dt: float, vmax: np.ndarray, chunk: int, ensemble_m: float = 0.1,
-                 commit_steps: int = 5, accel: float = 4.0, decel: float = 6.0):
+                 commit_steps: int = 5, accel: float = 4.0, decel: float = 6.0, anchor: bool = True):
         if kind not in KINDS:
             raise ValueError(f"executor kind must be one of {', '.join(KINDS)}, got {kind!r}")
         self.kind = kind
@@ -67,6 +76,7 @@ class Executor:
         self.commit_steps = int(commit_steps)
         self.accel = float(accel)
         self.decel = float(decel)
+        self.anchor = bool(anchor)
         self._last: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, positions, velocities) sent
         self._chunks: deque[tuple[float, np.ndarray]] = deque(maxlen=max(1, self.chunk))  # ensemble
         self._commit: tuple[float, np.ndarray] | None = None
@@ -76,7 +86,7 @@ class Executor:
     def from_config(cls, table: ExecutorConfig, dt: float, vmax: np.ndarray, chunk: int) -> Executor:
         """The configured executor for commands every ``dt`` s within ``vmax`` from chunks of ``chunk`` steps."""
         return cls(table.kind, dt, vmax, chunk, table.ensemble_m, table.commit_steps, table.accel_rad_s2,
-                   table.decel_rad_s2)
+                   table.decel_rad_s2, table.anchor)
 
     # -- what was sent ------------------------------------------------------------------
     def sent(self, t: float, positions: np.ndarray, velocities: np.ndarray, adopted: bool) -> None:
@@ -118,6 +128,8 @@ class Executor:
         if self.kind == "commit":
             rem = self.committed_remainder(t, len(chunk))
             return (chunk, True) if rem is None else (rem, False)
+        if self.anchor:
+            chunk = anchored(chunk, q_now)
         return self.retime(chunk, q_now, self.velocity_now(t)), True
 
     def committed_remainder(self, t: float, k: int) -> np.ndarray | None:
@@ -193,6 +205,16 @@ class Executor:
             speed = (s_next - s) / dt
             s = s_next
         return out
+
+
+def anchored(chunk: np.ndarray, q_now: np.ndarray) -> np.ndarray:
+    """``chunk (k, 14)`` shifted to start at ``q_now``: its first pose's offset from ``q_now``
+    fades out linearly, so the last pose and the shape of the motion stay the chunk's."""
+    k = len(chunk)
+    if k < 2:
+        return chunk
+    fade = (1.0 - np.arange(k) / (k - 1))[:, None]
+    return chunk - fade * (chunk[0] - q_now)[None]
 
 
 def _along(path: np.ndarray, cum: np.ndarray, s: float) -> np.ndarray:
