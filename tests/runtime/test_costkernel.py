@@ -149,3 +149,18 @@ def test_compiled_self_filter_equals_the_matrix_form(robot):
         inflated = radius + margin
         reach2 = np.where(inflated >= 0, inflated**2, -1.0)
         np.testing.assert_array_equal(costkernel.point_sdf(pts, centers, radius) <= margin, (d2 <= reach2).any(1))
+
+
+def test_point_sdf_without_numba_is_the_matrix_form_and_agrees_with_the_compiled_one(robot, monkeypatch):
+    """The runtime installs without the [fast] extra: perception and recovery then take point_sdf's
+    numpy branch, which must give what the compiled loop gives."""
+    rng = np.random.default_rng(6)
+    centers = robot.sphere_centers(rng.uniform(-0.5, 0.5, 14))
+    radius = robot.spheres.radius
+    pts = np.vstack([rng.uniform(-1, 1.5, (500, 3)), centers[:20]])
+    compiled = costkernel.point_sdf(pts, centers, radius)
+    monkeypatch.setattr(costkernel, "AVAILABLE", False)
+    matrix = costkernel.point_sdf(pts, centers, radius)
+    direct = (np.linalg.norm(pts[:, None] - centers[None], axis=-1) - radius).min(1)
+    np.testing.assert_allclose(matrix, direct, atol=1e-7)
+    np.testing.assert_allclose(compiled, direct, atol=1e-12)

@@ -375,8 +375,14 @@ def _far_points(points, env, env_r, rho, far_m):
 
 
 def point_sdf(points: np.ndarray, centers: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """``points (P, 3)``, sphere ``centers (S, 3)``, ``radius (S,)`` -> ``(P,)`` SDF, compiled (needs
-    :data:`AVAILABLE`): one pass without the ``(P, S)`` temporaries of the matrix form."""
+    """``points (P, 3)``, sphere ``centers (S, 3)``, ``radius (S,)`` -> ``(P,)`` SDF: compiled, one pass
+    without the ``(P, S)`` temporaries of the matrix form; the matrix form without numba.
+    Perception's self-filter and recovery's clearance direction."""
+    if not AVAILABLE:
+        pts = np.asarray(points, np.float64)
+        c = np.asarray(centers, np.float64)
+        d2 = (pts * pts).sum(1)[:, None] + (c * c).sum(1)[None] - 2.0 * (pts @ c.T)
+        return (np.sqrt(np.maximum(d2, 0.0)) - radius).min(1)
     c = np.ascontiguousarray(np.asarray(centers, np.float64).T)
     return _point_sdf_jit(np.ascontiguousarray(points, np.float64), c[0], c[1], c[2],
                           np.ascontiguousarray(radius, np.float64))

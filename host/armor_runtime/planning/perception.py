@@ -148,13 +148,7 @@ class Perception:
         """``(P,)`` each point's distance to the robot's sphere model with sphere centres ``centers``."""
         if not len(pts):
             return np.zeros(0)
-        radius = self.robot.spheres.radius
-        if costkernel.AVAILABLE:  # compiled: one pass, no (P, S) temporaries
-            sdf = costkernel.point_sdf(pts, centers, radius)
-        else:
-            d2 = (pts * pts).sum(1)[:, None] + (centers * centers).sum(1)[None] - 2.0 * (pts @ centers.T)
-            sdf = (np.sqrt(np.maximum(d2, 0.0)) - radius).min(1)
-        return sdf
+        return costkernel.point_sdf(pts, centers, self.robot.spheres.radius)
 
 
 def workspace_ball(robot: RobotModel, samples: int = 1000, slack_m: float = 0.05) -> tuple[np.ndarray, float]:

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armor_runtime.core.settings import setting
+from armor_runtime.planning.costkernel import point_sdf
 from armor_runtime.planning.ranker import select
 
 log = logging.getLogger("armor.control.recovery")  # under armor.control: one level setting for both
@@ -199,8 +200,8 @@ class Recovery:
         centers = self.robot.sphere_centers(np.vstack([q[None], qs]))  # (2n + 1, S, 3)
         radius = self.robot.spheres.radius
         near = _nearest_points(centers[0], radius, points, 64)
-        d = np.sqrt(((near[None, :, None, :] - centers[:, None]) ** 2).sum(-1)) - radius  # (2n + 1, P, S)
-        soft = -0.02 * np.log(np.exp(-(d.min(2) - d.min()) / 0.02).sum(1))  # soft minimum per pose
+        d = np.stack([point_sdf(near, c, radius) for c in centers])  # (2n + 1, P): each pose's SDF per point
+        soft = -0.02 * np.log(np.exp(-(d - d.min()) / 0.02).sum(1))  # soft minimum per pose
         span = qs[j, j] - qs[n + j, j]  # the clipped finite-difference step of each joint
         grad = np.where(span > 0, (soft[1 : n + 1] - soft[n + 1 :]) / np.maximum(span, 1e-9), 0.0)
         n = np.linalg.norm(grad)
@@ -334,7 +335,7 @@ def _images(snap):
 
 def _nearest_points(centers: np.ndarray, radius: np.ndarray, points: np.ndarray, m: int) -> np.ndarray:
     """The ``m`` points nearest the robot's surface at one pose (the ones clearance depends on)."""
-    d = (np.sqrt(((points[:, None] - centers[None]) ** 2).sum(-1)) - radius).min(1)
     if len(points) <= m:
         return points
+    d = point_sdf(points, centers, radius)
     return points[np.argpartition(d, m)[:m]]
