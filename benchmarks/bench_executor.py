@@ -85,7 +85,7 @@ class ShippedPolicy:
 
 PLANNERS = {"straight-line expert": straight_line, "minimum-jerk chunk from rest": min_jerk,
             "expert with a sideways first-pose guess": guessing}
-VARIANTS = [(k, True) for k in KINDS] + [("retime", False)]  # (kind, anchor): retime unanchored as before
+VARIANTS = [(k, k, True) for k in KINDS] + [("retime, no anchor", "retime", False)]  # (label, kind, anchor)
 
 
 def pairs(robot, rng, n=PAIRS):
@@ -122,13 +122,13 @@ def closed_loop(robot, safety, executor, q0, goal, max_s=MAX_S, planner=straight
 
 
 def compare(robot, variants=VARIANTS, seed=0, planner=straight_line):
-    """Per executor ``(kind, anchor)``: ratios per tolerance (NaN where never reached), max speed ratio."""
+    """Per executor ``(label, kind, anchor)``: ratios per tolerance (NaN where never reached), max speed ratio."""
     safety = Safety(robot)
     dt = 1.0 / RATE_HZ
     cfg = ExecutorConfig()
     work = pairs(robot, np.random.default_rng(seed))
     out = {}
-    for kind, anchor in variants:
+    for label, kind, anchor in variants:
         ratios = {tol: [] for tol in TOLERANCES_M}
         vmax_ratio = 0.0
         for q0, goal in work:
@@ -144,7 +144,7 @@ def compare(robot, variants=VARIANTS, seed=0, planner=straight_line):
                 if i_open is None:  # the expert itself does not get there (limits): not a pair to judge
                     continue
                 ratios[tol].append(np.nan if i_closed is None else (i_closed + 1) / (i_open + 1))
-        out[kind if kind != "retime" else ("retime" if anchor else "retime, no anchor")] = (ratios, vmax_ratio)
+        out[label] = (ratios, vmax_ratio)
     return out
 
 
