@@ -1,13 +1,13 @@
-"""Expert data generation speed: samples per second per core, per strategy, v4 beside v3, and a paper-sized run.
+"""Expert data generation speed: generator v5 beside v4 in one run, rows per second, and where the time goes.
 
-Budget: a paper-sized dataset (about 312k training sequences, paper Sec. IV) in under an hour
-on a 16-core workstation, i.e. at least 312000 / (3600 * 16) = 5.4 scenes/s per core for the
-default mix, and generator v4 within 2x of v3's cost per stored sample (a v4 scene with
-several expert paths stores one sample per path, so per scene and per sample differ). v3 is timed from the git
-history (the last v3 commit, extracted to a temporary folder and run in a subprocess on the
-same machine, at the same time), so the ratio compares like with like; without git it is
+Budget (issue #26): 50 000 ToF rows within 60 minutes on a 2-core machine, i.e. at least
+50000 / 3600 = 13.9 rows/s from two workers (6.9 rows/s per core), and, for the paper-sized set
+(about 312k training sequences, paper Sec. IV), under an hour on a 16-core workstation. v4 is timed
+from the git history (the last v4 commit, extracted to a temporary folder and run in a subprocess on
+the same machine, alternating with v5 in rounds, so a change of load hits both); without git it is
 skipped and said so. Also timed: one 40-sensor ToF frame (3x3 sub-rays per zone) and one
-four-camera D435 frame at policy size and at full 1280 x 720.
+four-camera D435 frame at policy size and at full 1280 x 720, and a profile of one default-mix run
+(which functions the time goes to: expert search, rendering, checks).
 """
 
 from __future__ import annotations
@@ -26,9 +26,12 @@ from .timing import report, time_calls
 PAPER_SEQUENCES = 312_000
 CORES = 16
 BUDGET_S = 3600.0
+ROWS_BUDGET = 50_000  # ToF rows ...
+ROWS_BUDGET_S = 3600.0  # ... within an hour ...
+ROWS_CORES = 2  # ... on this kind of machine (issue #26)
 N_PER_STRATEGY = 10  # per round
-ROUNDS = 3  # v4 and v3 alternate, so a change in the machine's load hits both alike
-V3_COMMIT = "4571f89"  # the last commit with generator version 3
+ROUNDS = 3  # v5 and v4 alternate, so a change in the machine's load hits both alike
+V4_COMMIT = "60afe00"  # the last commit with generator version 4
 ROOT = Path(__file__).resolve().parents[1]
 
 # Times the default-mix strategies of whatever armor_train is on sys.path; prints one JSON line.
@@ -65,21 +68,52 @@ def _merge(parts: list[dict]) -> dict:
 
 
 def _both(n: int, rounds: int) -> tuple[dict, dict | None]:
-    """v4 (this tree) and v3 (from git), alternating in ``rounds`` rounds of ``n`` scenes per strategy."""
+    """v5 (this tree) and v4 (from git), alternating in ``rounds`` rounds of ``n`` scenes per strategy."""
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            tar = subprocess.run(["git", "-C", str(ROOT), "archive", V3_COMMIT, "host", "training"],
+            tar = subprocess.run(["git", "-C", str(ROOT), "archive", V4_COMMIT, "host", "training"],
                                  capture_output=True, check=True).stdout
             subprocess.run(["tar", "-x", "-C", tmp], input=tar, check=True)
-            v3_path = [Path(tmp) / "host", Path(tmp) / "training"]
+            old_path = [Path(tmp) / "host", Path(tmp) / "training"]
         except (OSError, subprocess.CalledProcessError):
-            v3_path = None
-        v4, v3 = [], []
+            old_path = None
+        new, old = [], []
         for r in range(rounds):
-            v4.append(_time_tree([ROOT / "host", ROOT / "training"], n, r * n))
-            if v3_path:
-                v3.append(_time_tree(v3_path, n, r * n))
-    return _merge(v4), (_merge(v3) if v3 else None)
+            new.append(_time_tree([ROOT / "host", ROOT / "training"], n, r * n))
+            if old_path:
+                old.append(_time_tree(old_path, n, r * n))
+    return _merge(new), (_merge(old) if old else None)
+
+
+def _rows(t: dict, mix) -> float:
+    w = np.asarray(mix, float) / sum(mix)
+    return float(sum(wi * t[k]["rows_per_scene"] for wi, k in zip(w, ("avoidance", "estop", "free"))))
+
+
+def _profile(n: int = 60) -> None:
+    """Where one default-mix worker's time goes (cProfile, cumulative), grouped by stage."""
+    import cProfile
+    import pstats
+
+    from armor_train.datagen import DatagenConfig, SampleFactory
+
+    f = SampleFactory(DatagenConfig())
+    f.sample(10_000)
+    prof = cProfile.Profile()
+    prof.enable()
+    for s in range(n):
+        f.samples(s)
+    prof.disable()
+    st = pstats.Stats(prof).stats
+    total = sum(v[2] for k, v in st.items() if k[2] == "samples")
+    stages = {"expert search (avoidance: candidates, blocker, clutter)": ("avoidance",),
+              "emergency-stop search": ("estop",), "clearance rule (sphere model vs primitives)": ("sphere_gaps",),
+              "self-collision (MuJoCo)": ("self_collisions",), "motion generator": ("generate",),
+              "ToF rendering": ("tof_depth",), "scene build (MuJoCo model)": ("set_scene",)}
+    print(f"profile of {n} default-mix scenes, one worker: {total:.2f} s")
+    for label, names in stages.items():
+        cum = sum(v[3] for k, v in st.items() if k[2] in names)
+        print(f"  {label:55s} {cum:6.2f} s  {100 * cum / max(total, 1e-9):5.1f} %")
 
 
 def _mix_time(t: dict, mix) -> float:
@@ -91,26 +125,31 @@ def main() -> None:
     from armor_train.datagen import DatagenConfig, SampleFactory
 
     mix = DatagenConfig().mix
-    v4, v3 = _both(N_PER_STRATEGY, ROUNDS)
+    v5, v4 = _both(N_PER_STRATEGY, ROUNDS)
     for name in ("avoidance", "estop", "free"):
-        line = (f"datagen {name:9s} v4: {1 / v4[name]['s_per_scene']:5.1f} scenes/s per core "
-                f"({v4[name]['rows_per_scene']:.2f} rows per scene)")
-        if v3:
-            ratio = v4[name]["s_per_scene"] / v3[name]["s_per_scene"]
-            line += f"; v3: {1 / v3[name]['s_per_scene']:5.1f} scenes/s ({ratio:.2f}x the cost)"
+        line = (f"datagen {name:9s} v5: {1 / v5[name]['s_per_scene']:5.1f} scenes/s per core "
+                f"({v5[name]['rows_per_scene']:.2f} rows per scene)")
+        if v4:
+            ratio = v5[name]["s_per_scene"] / v4[name]["s_per_scene"]
+            line += (f"; v4: {1 / v4[name]['s_per_scene']:5.1f} scenes/s ({v4[name]['rows_per_scene']:.2f} rows "
+                     f"per scene; v5 costs {ratio:.2f}x per scene)")
         print(line)
-    t4 = _mix_time(v4, mix)
-    total = PAPER_SEQUENCES * t4 / CORES
-    print(f"default mix {mix}: v4 {1 / t4:.1f} scenes/s per core; {PAPER_SEQUENCES} scenes on {CORES} cores: "
-          f"{total / 60:.0f} min (budget {BUDGET_S / 60:.0f} min: {total / BUDGET_S:.2f}x of budget)")
-    if v3:
-        t3 = _mix_time(v3, mix)
-        w = np.asarray(mix) / sum(mix)
-        rows = sum(wi * v4[k]["rows_per_scene"] for wi, k in zip(w, ("avoidance", "estop", "free")))
-        print(f"default mix: v3 {1 / t3:.1f} scenes/s per core; v4 costs {t4 / t3:.2f}x v3 per scene and "
-              f"{t4 / rows / t3:.2f}x per stored sample (v4: {rows:.2f} rows per scene; target <= 2x)")
+    t5, r5 = _mix_time(v5, mix), _rows(v5, mix)
+    rate = ROWS_CORES * r5 / t5
+    need = ROWS_BUDGET / ROWS_BUDGET_S
+    print(f"default mix {mix}: v5 {1 / t5:.1f} scenes/s = {r5 / t5:.1f} ToF rows/s per core; on {ROWS_CORES} cores "
+          f"{rate:.1f} rows/s: {ROWS_BUDGET} rows in {ROWS_BUDGET / rate / 60:.0f} min (budget "
+          f"{ROWS_BUDGET_S / 60:.0f} min, {need:.1f} rows/s: {need / rate:.2f}x of budget)")
+    total = PAPER_SEQUENCES * t5 / CORES
+    print(f"{PAPER_SEQUENCES} scenes on {CORES} cores: {total / 60:.0f} min (budget {BUDGET_S / 60:.0f} min: "
+          f"{total / BUDGET_S:.2f}x of budget)")
+    if v4:
+        t4, r4 = _mix_time(v4, mix), _rows(v4, mix)
+        print(f"default mix: v4 {1 / t4:.1f} scenes/s = {r4 / t4:.1f} rows/s per core; v5 costs {t5 / t4:.2f}x v4 per "
+              f"scene and {(t5 / r5) / (t4 / r4):.2f}x per stored row")
     else:
-        print(f"v3 baseline: not timed (needs the git history with commit {V3_COMMIT})")
+        print(f"v4 baseline: not timed (needs the git history with commit {V4_COMMIT})")
+    _profile()
 
     f = SampleFactory(DatagenConfig(exo=True))
     sim = f.sim

@@ -37,11 +37,11 @@ from armor_runtime.sensors.fingerprint import content_hash
 from .dataset import ShardSchema, ShardWriter, shard_name
 from .motions import CONTROL_RATE_HZ
 from .sim.d435 import POLICY_SIZE
-from .sim.experts import Expert, ExpertConfig, densify
+from .sim.experts import Expert, ExpertConfig, densify, swept_gaps
 from .sim.simulator import Simulator
 from .strategies import AVOIDANCE, STRATEGIES
 
-GENERATOR_VERSION = "4"
+GENERATOR_VERSION = "5"
 MAX_TRIES = 20  # per sample: fresh motion windows until the strategy's scene fits
 
 
@@ -163,8 +163,9 @@ class SampleFactory:
         straight = ex.straight_clearance
         if len(scene) and ex.strategy != AVOIDANCE:  # avoidance measured it already
             s = np.linspace(0.0, 1.0, self.config.expert.chunk + 1)[:, None]
-            straight = float(sim.obstacle_distances(densify(ex.qpos + s * (ex.goal - ex.qpos), 4), 1.0).min())
-        sim.set_joints(ex.qpos)
+            straight = float(swept_gaps(sim.robot, scene.obstacles, ex.qpos + s * (ex.goal - ex.qpos),
+                                        self.config.expert.substeps).min())
+        sim.set_joints(ex.qpos.astype(np.float32).astype(float))  # the stored pose: add_exo renders from it too
         noise = np.random.default_rng([int(seed), 1])
         depth, valid = sim.tof_depth(noise)
         hw = (sim.constellation.uniform_optics.height, sim.constellation.uniform_optics.width)
@@ -176,7 +177,7 @@ class SampleFactory:
             "source": source, "fallback": fallback, "time_scale": scale, "rejected": min(rejected, 255),
         }
         if self.config.exo:
-            common["exo_depth"], common["exo_valid"] = sim.exo_depth(noise)
+            common["exo_depth"], common["exo_valid"] = exo_images(sim, seed)
         actions = (ex.actions, *ex.alternatives)
         clear = (ex.clearance, *ex.alt_clearance)
         return [{**common, "actions": a, "clearance": c, "mode": k} for k, (a, c) in enumerate(zip(actions, clear))]
@@ -184,6 +185,13 @@ class SampleFactory:
     def sample(self, seed: int) -> dict:
         """The first row (mode 0) of :meth:`samples`: one observation and its primary expert."""
         return self.samples(seed)[0]
+
+
+def exo_images(sim: Simulator, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The four D435 policy images of a sample at the simulator's current scene and joints. Their
+    noise has its own stream (``[seed, 2]``), so the images are the same bytes whether rendered
+    with the sample (``--exo``) or later by :func:`add_exo` (generator v5)."""
+    return sim.exo_depth(np.random.default_rng([int(seed), 2]))
 
 
 def rebuild(seed: int, config: DatagenConfig, factory: SampleFactory | None = None, mode: int = 0) -> dict:
@@ -325,6 +333,120 @@ def run(out: str | Path, count: int, run_seed: int, config: DatagenConfig, shard
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     return path
+
+
+def _exo_block(args) -> tuple[int, np.ndarray, np.ndarray]:
+    """Render the D435 images of one block of rows: ``(start, qpos (B, 14), seeds (B,), scenes)``."""
+    start, qpos, seeds, scenes = args
+    from .sim.scene import Scene
+
+    sim = _FACTORY.sim
+    depth, valid = [], []
+    for q, seed, sc in zip(qpos, seeds, scenes):
+        scene = Scene.from_json(sc)
+        if sim.scene != scene:
+            sim.set_scene(scene)
+        sim.set_joints(np.asarray(q, float))
+        d, v = exo_images(sim, int(seed))
+        depth.append(d)
+        valid.append(v)
+    return start, np.stack(depth), np.stack(valid)
+
+
+EXO_PARTIAL = ("exo_depth.partial", "exo_valid.partial")
+
+
+def add_exo(data: str | Path, workers: int | None = None, block: int = 16, progress: bool = True) -> list[Path]:
+    """Render the four-D435 images for every row of an existing dataset (``datagen --add-exo``).
+
+    Ego training never waits for the exocentric rendering (about 4x the ToF's cost per sample):
+    the ToF dataset is made first, this pass adds ``exo_depth``/``exo_valid`` afterwards. Rows of
+    one seed share their observation (the start pose), so each image is the one ``--exo`` would
+    have stored inline (:func:`exo_images`). Resumable: the images grow under ``*.partial`` names
+    with an ``exo_written`` attribute and take their final names when a shard is done; an
+    interrupted pass continues where it stopped."""
+    import h5py
+    from tqdm import tqdm
+
+    from .dataset import SHARD_RE
+
+    root = Path(data)
+    shards = sorted(root.glob("shard-*-of-*.h5")) if root.is_dir() else [root]
+    shards = [p for p in shards if SHARD_RE.match(p.name)]
+    if not shards:
+        raise InputError(f"{root}: no dataset shards (shard-IIIII-of-NNNNN.h5) here")
+    own = _main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    previous = signal.signal(signal.SIGTERM, _terminate) if own else None
+    pool = None
+    try:
+        for path in shards:
+            try:
+                f = h5py.File(path, "r+")
+            except (OSError, BlockingIOError) as e:
+                raise InputError(f"{path}: cannot open for writing ({e})") from None
+            with f:
+                if "exo_depth" in f:
+                    continue  # rendered already
+                if not f.attrs.get("complete", False):
+                    raise InputError(f"{path}: the shard is not complete; finish its datagen run first")
+                n = int(f.attrs["written"])
+                config = DatagenConfig.from_json(f.attrs["config"])
+                if pool is None:
+                    pool = _exo_pool(config, workers)
+                w, h = POLICY_SIZE
+                if EXO_PARTIAL[0] not in f:
+                    for name, dtype in zip(EXO_PARTIAL, ("f4", "bool")):
+                        f.create_dataset(name, shape=(n, 4, h, w), dtype=dtype, chunks=(min(64, max(1, n)), 4, h, w),
+                                         compression="gzip", compression_opts=4, shuffle=True, track_times=False)
+                    f.attrs["exo_written"] = 0
+                done = int(f.attrs["exo_written"])
+                qpos, seeds, scenes = f["qpos"][done:], f["seed"][done:], f["scene"][done:]
+                jobs = [(done + k, qpos[k:k + block], seeds[k:k + block],
+                         [s.decode() if isinstance(s, bytes) else s for s in scenes[k:k + block]])
+                        for k in range(0, n - done, block)]
+                bar = tqdm(total=n, initial=done, unit="row", disable=None if progress else True,
+                           desc=f"add-exo {path.name}", smoothing=0.05)
+                with bar:
+                    for start, depth, valid in pool(jobs):
+                        f[EXO_PARTIAL[0]][start:start + len(depth)] = depth
+                        f[EXO_PARTIAL[1]][start:start + len(depth)] = valid
+                        f.attrs["exo_written"] = start + len(depth)
+                        f.flush()
+                        bar.update(len(depth))
+                f.move(EXO_PARTIAL[0], "exo_depth")
+                f.move(EXO_PARTIAL[1], "exo_valid")
+                f.attrs["exo_size"] = [w, h]
+                del f.attrs["exo_written"]
+    finally:
+        if pool is not None:
+            pool.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    return shards
+
+
+class _exo_pool:
+    """Renders blocks in order: in this process (one worker) or a process pool (datagen's set-up)."""
+
+    def __init__(self, config: DatagenConfig, workers: int | None):
+        from dataclasses import replace
+
+        cfg = replace(config, exo=True, amass_share=0.0, amass=()).to_json()
+        self.workers = max(1, workers or os.cpu_count() or 1)
+        self._pool = None
+        if self.workers == 1:
+            _init_worker(cfg)
+        else:
+            ctx = mp.get_context("spawn" if os.name == "nt" else "forkserver")
+            self._pool = ctx.Pool(self.workers, initializer=_init_worker, initargs=(cfg, True, os.getpid()))
+
+    def __call__(self, jobs):
+        return map(_exo_block, jobs) if self._pool is None else self._pool.imap(_exo_block, jobs)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
 
 
 def _terminate(signum, frame):

@@ -11,13 +11,15 @@ dataset                         shape, dtype          meaning
 ``actions``                     (S, k, 14) f4         expert joint targets for the next k steps
 ``tof_depth``, ``tof_valid``    (S, M, 8, 8) f4/bool  ToF images, metres, 0 where invalid; zone
                                                       ``i`` of the sensor is pixel ``[i // 8, i % 8]``
-``exo_depth``, ``exo_valid``    (S, 4, H, W) f4/bool  downsampled D435 images (only with ``--exo``)
+``exo_depth``, ``exo_valid``    (S, 4, H, W) f4/bool  downsampled D435 images (``--exo``, or added
+                                                      later by ``--add-exo``)
 ``strategy``                    (S,) u1               0 avoidance, 1 emergency stop, 2 free motion
 ``seed``                        (S,) i8               the sample's own seed: rebuilds scene and motion
 ``scene``                       (S,) UTF-8 JSON       ``armor_train.sim.scene.Scene`` JSON
 ``index``                       (S,) i8               global sample index in the run (for merges)
 ``clearance``                   (S,) f4               min robot-obstacle distance along the expert
-                                                      chunk (m, MuJoCo geometry, every robot geom;
+                                                      chunk (m; v5: the clearance rule, sphere model
+                                                      vs true primitives; v4: MuJoCo geometry;
                                                       inf: no obstacles)
 ``mode``, ``n_modes``           (S,) u1               generator v4: this row's expert among the
                                                       ``n_modes`` clear expert paths of its scene

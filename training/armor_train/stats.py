@@ -63,8 +63,33 @@ def obstacle_sides(robot, qpos: np.ndarray, actions: np.ndarray, scenes) -> np.n
     return out
 
 
-def dataset_stats(data, robot=None) -> dict:
-    """The figures of ``armor-train stats`` for one dataset (folder or shard files)."""
+ADMISSION_ROWS = 2000  # avoidance rows checked for admission at most (evenly spaced): ~4 ms each
+
+
+def admission_stats(ds, strategy: np.ndarray, robot, max_rows: int = ADMISSION_ROWS) -> dict:
+    """For avoidance rows, per rig the file has: the share whose expert chunk the runtime's own
+    perception and ranker would execute from the row's stored images, the same for the straight
+    line, and how far perceived points near the robot lie off the true surfaces (admission.py)."""
+    from .admission import admission
+
+    rows = np.flatnonzero(strategy == AVOIDANCE)
+    if rows.size > max_rows:
+        rows = rows[np.linspace(0, rows.size - 1, max_rows).astype(int)]
+    out = {}
+    if not rows.size:
+        return out
+    for rig in ("tof", "exo") if "exo_depth" in ds._h5[0] else ("tof",):
+        a = admission(ds, rows, robot, rig)
+        out[rig] = {"rows": int(rows.size), "expert_admitted": float(a.expert.mean()),
+                    "straight_admitted": float(a.straight.mean()),
+                    "expert_sdf_to_cloud_m": _pct(a.expert_sdf, (5, 50)),
+                    "point_error_m": _pct(a.point_error, (50, 95, 99))}
+    return out
+
+
+def dataset_stats(data, robot=None, admission_rows: int = ADMISSION_ROWS) -> dict:
+    """The figures of ``armor-train stats`` for one dataset (folder or shard files); ``admission_rows``
+    caps the avoidance rows checked by the runtime (0: no admission figures)."""
     from armor_runtime.robot.model import RobotModel
 
     robot = robot or RobotModel.load()
@@ -76,6 +101,7 @@ def dataset_stats(data, robot=None) -> dict:
         n_obs = ds.n_obstacles()
         scene_json = ds.column("scene")
         attrs = ds.attrs
+        admitted = admission_stats(ds, cols["strategy"], robot, admission_rows) if admission_rows > 0 else {}
     strategy = cols["strategy"]
     first = cols["mode"] == 0 if v4 else np.ones(len(strategy), bool)  # one row per scene
     speed = speed_ratio(cols["qpos"], cols["actions"], float(attrs["rate_hz"]), robot.velocity_limit)
@@ -108,6 +134,8 @@ def dataset_stats(data, robot=None) -> dict:
             s["time_scaled"] = float(np.mean(cols["time_scale"][scenes] > 1.0))
             s["rejected_windows_per_scene"] = float(cols["rejected"][scenes].mean())
         out["per_strategy"][name] = s
+    if admitted:
+        out["admission"] = admitted
     if not v4:
         out["missing"] = "generator v3 file: no straight-line, multimodal, source or fallback columns"
     return out
@@ -141,13 +169,23 @@ def format_stats(st: dict) -> str:
             lines.append(f"  from AMASS {100 * s['from_amass']:.1f} %, fallbacks to free motion {s['fallbacks']}, "
                          f"time-scaled {100 * s['time_scaled']:.1f} %, rejected windows per scene "
                          f"{s['rejected_windows_per_scene']:.2f}")
+    for rig, a in st.get("admission", {}).items():
+        e = a["point_error_m"]
+        lines.append(f"runtime admission ({rig}, {a['rows']} avoidance rows, the runtime's perception and ranker on "
+                     f"the stored images): expert admitted {100 * a['expert_admitted']:.1f} %, straight line "
+                     f"admitted {100 * a['straight_admitted']:.1f} %")
+        if e:
+            lines.append(f"  perceived points off the surface (within 0.2 m of the robot, |SDF| to the true "
+                         f"obstacles, cm): median {100 * e['p50']:.2f}, p95 {100 * e['p95']:.2f}, "
+                         f"p99 {100 * e['p99']:.2f}")
     if "missing" in st:
         lines.append(f"not reported: {st['missing']}")
     return "\n".join(lines)
 
 
-def _surface_points(o: dict, rng: np.random.Generator, n: int = 700) -> np.ndarray:
-    """Points near an obstacle's surface (for a scatter picture), base frame ``(P, 3)``."""
+def _surface_points(o: dict, rng: np.random.Generator, n: int = 700, offset: float = 0.0) -> np.ndarray:
+    """Points near an obstacle's surface, or ``offset`` outside it (the margin's shell), for a scatter
+    picture: base frame ``(P, 3)``."""
     from .sim.scene import Obstacle
 
     ob = Obstacle(o["kind"], tuple(o["pos"]), tuple(o["quat"]), tuple(o["size"]))
@@ -157,14 +195,16 @@ def _surface_points(o: dict, rng: np.random.Generator, n: int = 700) -> np.ndarr
         ext = np.full(3, ob.size[0])
     else:
         ext = np.array([ob.size[0], ob.size[0], ob.size[1] / 2 + ob.size[0]])
+    ext = ext + offset
     local = rng.uniform(-1, 1, (40 * n, 3)) * ext
     world = local @ ob.rotation().T + np.asarray(ob.pos)
-    near = np.abs(ob.signed_distance(world)) < 0.004 + 0.01 * max(ext) / 0.3
+    near = np.abs(ob.signed_distance(world) - offset) < 0.004 + 0.01 * max(ext) / 0.3
     return world[near][:n]
 
 
-def plot_samples(data, path: Path, count: int = 4, robot=None) -> list[int]:
-    """Draw ``count`` avoidance scenes (multimodal ones first); returns the rows drawn."""
+def plot_samples(data, path: Path, count: int = 4, robot=None, margin: float | None = None) -> list[int]:
+    """Draw ``count`` avoidance scenes (multimodal ones first); returns the rows drawn. With ``margin``
+    (m) each obstacle's shell at that distance is drawn too: what the experts keep clear of."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -200,9 +240,13 @@ def plot_samples(data, path: Path, count: int = 4, robot=None) -> list[int]:
             p = robot.parent[c]
             if p >= 0:
                 ax.plot(*np.stack([t[p], t[c]]).T, color="0.3", lw=2)
-        for o in json.loads(got["scene"][k])["obstacles"]:
+        for j, o in enumerate(json.loads(got["scene"][k])["obstacles"]):
             pts = _surface_points(o, rng)
             ax.scatter(*pts.T, s=1, c="tab:orange", alpha=0.4)
+            if margin:
+                shell = _surface_points(o, rng, 300, margin)
+                ax.scatter(*shell.T, s=1.5, c="tab:purple", alpha=0.35,
+                           label=f"{100 * margin:.0f} cm shell" if j == 0 else None)
         s = np.linspace(0, 1, 31)[:, None]
         straight = robot.hand_positions(q0 + s * (goal - q0))
         for h in range(2):

@@ -38,6 +38,10 @@ class PerceptionConfig:
     # every candidate "collide" with the robot's own body in the demo (282 vs 150 holds); the
     # price is that an obstacle within 3 cm of a sphere is treated as the robot (docs/runtime.md).
     self_filter_margin_m: float = setting(0.03, ge=0, le=1)
+    # ... plus this many zone half-diagonals at the point's depth: a zone is a cone (5.6 degrees for
+    # the VL53L5CX), its point sits on the central ray, and a return from the robot's edge inside the
+    # cone lands up to half a diagonal beside the body (docs/runtime.md, "Self-filter"); 0: off
+    self_filter_footprint: float = setting(1.0, ge=0, le=4)
     max_range_m: float = setting(4.0, gt=0, le=100)  # drop points farther than this from their sensor (VL53L5CX: 4 m)
     # Remember obstacle points this long (0: off). The base frame must stand still relative to
     # the scene for this long (memory.py); docs/runtime.md "Obstacle memory" for the measurement.
@@ -73,7 +77,7 @@ class Perception:
 
     def __init__(self, robot: RobotModel, constellation: Constellation, self_filter_margin_m: float = 0.03,
                  max_range_m: float = 4.0, memory_s: float = 0.0, memory_voxel_m: float = 0.02,
-                 memory_near_m: float = 0.25, memory_min_gap_m: float = 0.06):
+                 memory_near_m: float = 0.25, memory_min_gap_m: float = 0.06, self_filter_footprint: float = 0.0):
         if robot.spheres is None:
             raise ContractError("perception's self-filter needs the robot's sphere model")
         self.robot = robot
@@ -84,6 +88,10 @@ class Perception:
         self.memory_min_gap = float(memory_min_gap_m)
         self.rays = np.stack([s.optics.ray_directions() for s in constellation.sensors])  # (M, Z, 3)
         self._sensor_ids = np.arange(len(constellation))[:, None] * np.ones(self.rays.shape[1], int)
+        # lateral uncertainty per metre of depth: the half-diagonal of each sensor's zone (or pixel)
+        half = np.deg2rad([s.optics.zone_extent_deg() for s in constellation.sensors]) / 2  # (M, 2)
+        self._footprint = float(self_filter_footprint) * np.hypot(*np.tan(half).T)[:, None] * np.ones_like(
+            self._sensor_ids, float)  # (M, Z)
         self.memory = None
         if memory_s > 0:
             optics = constellation.sensors[0].optics
@@ -94,7 +102,7 @@ class Perception:
     def from_config(cls, table: PerceptionConfig, robot: RobotModel, constellation: Constellation) -> Perception:
         """The configured perception for ``robot`` carrying ``constellation``."""
         return cls(robot, constellation, table.self_filter_margin_m, table.max_range_m, table.memory_s,
-                   table.memory_voxel_m, table.memory_near_m, table.memory_min_gap_m)
+                   table.memory_voxel_m, table.memory_near_m, table.memory_min_gap_m, table.self_filter_footprint)
 
     def forget(self) -> None:
         """Drop the obstacle memory (a new episode, a scene that changed while nobody looked)."""
@@ -118,6 +126,7 @@ class Perception:
         world = local @ r.transpose(0, 2, 1) + t[:, None, :]  # (M, Z, 3)
         pts = world[keep]
         ids = self._sensor_ids[keep]
+        reach = self.margin + depth[keep] * self._footprint[keep]  # (P,) how far from the body a point is the body
         n_zones = len(pts)
         self_pts = pts[:0]
         q_now = np.asarray(q_now, float)
@@ -126,7 +135,7 @@ class Perception:
         gap = np.zeros(0)
         if n_zones:
             gap = self._body_sdf(pts, centers)
-            body = gap <= self.margin
+            body = gap <= reach
             self_pts, pts, ids, gap = pts[body], pts[~body], ids[~body], gap[~body]
             obstacle[keep] = ~body
         n_memory = 0

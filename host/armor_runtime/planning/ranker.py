@@ -60,6 +60,7 @@ import numpy as np
 
 from armor_runtime.core.errors import ContractError, InputError
 from armor_runtime.core.settings import setting
+from armor_runtime.robot import clearance as clearance_rule
 from armor_runtime.robot.model import RobotModel
 
 DEFAULT_EPS_M = 1e-3  # 1 mm floor on the SDF (docs/runtime.md, "Cost and the selection rule")
@@ -107,7 +108,7 @@ def select(cost, min_sdf, final_q, goal, goal_slack: float,
     Returns ``(winner or None, eligible (N,) bool, goal_error (N,))``.
     """
     cost = np.asarray(cost)
-    clear = np.asarray(min_sdf) > clearance
+    clear = clearance_rule.is_clear(min_sdf, clearance)
     goal_error = np.linalg.norm(np.asarray(final_q, float) - np.asarray(goal, float), axis=-1)
     if not clear.any():
         return None, np.zeros(len(cost), bool), goal_error
@@ -295,7 +296,9 @@ class RankerConfig:
     far_stride: int = setting(4, ge=1, le=64)
     far_m: float = setting(0.5, ge=0, le=10)
     # a candidate wins only if its smallest SDF exceeds this (m): room for what the sampled cloud misses
-    clearance_m: float = setting(0.02, ge=0, le=0.5)
+    clearance_m: float = setting(clearance_rule.MARGIN_M, ge=0, le=0.5)
+    # poses checked per control step, from the current pose (robot/clearance.py; 1: the steps alone)
+    substeps: int = setting(clearance_rule.SUBSTEPS, ge=1, le=8)
 
 
 class Ranker:
@@ -306,7 +309,8 @@ class Ranker:
     numpy fast path otherwise. :attr:`kind` is the one in use after that choice."""
 
     def __init__(self, robot: RobotModel, kind: str = "auto", eps: float = DEFAULT_EPS_M,
-                 goal_slack: float = 0.1, far_stride: int = 1, far_m: float = 0.5, clearance_m: float = 0.0):
+                 goal_slack: float = 0.1, far_stride: int = 1, far_m: float = 0.5, clearance_m: float = 0.0,
+                 substeps: int = 1):
         if kind not in KINDS:
             raise ValueError(f"ranker kind must be one of {', '.join(KINDS)}, got {kind!r}")
         from armor_runtime.planning import costkernel
@@ -318,6 +322,7 @@ class Ranker:
         self.eps = float(eps)
         self.goal_slack = float(goal_slack)
         self.clearance = float(clearance_m)
+        self.substeps = int(substeps)
         self._fast = FastCost(robot, eps, far_stride=far_stride, far_m=far_m)
         self._kernel = None
         if kind == "kernel":
@@ -329,7 +334,7 @@ class Ranker:
         """The configured ranker; ``kind = "kernel"`` without numba is an InputError starting with ``where``."""
         try:
             return cls(robot, table.kind, table.eps_m, table.goal_slack_rad, table.far_stride, table.far_m,
-                       table.clearance_m)
+                       table.clearance_m, table.substeps)
         except RuntimeError as e:
             raise InputError(f"{where}: {e}") from None
 
@@ -341,10 +346,18 @@ class Ranker:
             return self._fast.costs(q, points)
         return exact_costs(self.robot.sphere_centers(q), self.robot.spheres.radius, points, self.eps)
 
-    def min_sdf(self, q: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """``q (N, k, 14)``, ``points (P, 3)`` -> each candidate's smallest SDF ``(N,)``: the
-        clearance check of a shaped or recovery trajectory, which needs no cost (the kernel then
-        prunes against the closest point found so far, several times faster than :meth:`costs`)."""
+    def min_sdf(self, q: np.ndarray, points: np.ndarray, q_now: np.ndarray | None = None) -> np.ndarray:
+        """``q (N, k, 14)``, ``points (P, 3)`` -> each trajectory's smallest SDF ``(N,)`` over the poses
+        the clearance rule checks (``robot/clearance.py``: the steps densified to ``substeps`` per
+        step, from ``q_now`` when given): the clearance check of a shaped or recovery trajectory,
+        which needs no cost (the kernel then prunes against the closest point found so far,
+        several times faster than :meth:`costs`)."""
+        return self._min_sdf(clearance_rule.driven(q_now, q, self.substeps), points)
+
+    def _min_sdf(self, q: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """The smallest SDF over exactly the poses ``q (N, T, 14)``."""
+        if q.shape[1] == 0:
+            return np.full(len(q), np.inf)
         if self.kind == "kernel":
             return self._kernel.min_sdf(q, points)
         if self.kind == "fast":  # thinning drops only points beyond far_m: a clearance below it is unchanged
@@ -352,13 +365,23 @@ class Ranker:
         return exact_costs(self.robot.sphere_centers(q), self.robot.spheres.radius, points, self.eps)[1]
 
     def is_clear(self, min_sdf) -> np.ndarray:
-        """The selection rule's clearance test, for trajectories checked outside :meth:`rank`
-        (the executor's shaped one): ``min_sdf`` above ``clearance_m``."""
-        return np.asarray(min_sdf) > self.clearance
+        """The clearance rule's test with this ranker's margin, for trajectories checked outside
+        :meth:`rank` (the executor's shaped one): ``min_sdf`` above ``clearance_m``."""
+        return clearance_rule.is_clear(min_sdf, self.clearance)
 
-    def rank(self, q: np.ndarray, points: np.ndarray, goal: np.ndarray) -> Ranking:
-        """Score ``q (N, k, 14)`` against ``points (P, 3)`` and choose; ``goal (14,)``."""
+    def scored(self, q: np.ndarray, points: np.ndarray, q_now: np.ndarray | None = None):
+        """``cost (N,)`` over the chunk's own steps (the paper's definition) and ``min_sdf (N,)`` over
+        every pose the clearance rule checks (the steps, the poses between them, from ``q_now``)."""
         cost, min_sdf = self.costs(q, points)
+        if self.substeps > 1 and len(points):
+            min_sdf = np.minimum(min_sdf, self._min_sdf(clearance_rule.intermediate(q_now, q, self.substeps), points))
+        return cost, min_sdf
+
+    def rank(self, q: np.ndarray, points: np.ndarray, goal: np.ndarray, q_now: np.ndarray | None = None) -> Ranking:
+        """Score ``q (N, k, 14)`` against ``points (P, 3)`` and choose; ``goal (14,)``.
+
+        Whether a candidate is clear covers every pose of the clearance rule (:meth:`scored`)."""
+        cost, min_sdf = self.scored(q, points, q_now)
         winner, eligible, goal_error = select(cost, min_sdf, q[:, -1, :], goal, self.goal_slack,
                                               self.clearance)
         return Ranking(cost, min_sdf, min_sdf <= 0, goal_error, eligible, winner)

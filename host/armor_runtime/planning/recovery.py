@@ -43,6 +43,7 @@ import numpy as np
 from armor_runtime.core.settings import setting
 from armor_runtime.planning.costkernel import point_sdf
 from armor_runtime.planning.ranker import select
+from armor_runtime.robot.clearance import is_clear
 
 log = logging.getLogger("armor.control.recovery")  # under armor.control: one level setting for both
 
@@ -165,11 +166,11 @@ class Recovery:
         self.active = ""
         return None, tried
 
-    def _best(self, trajs, points, goal, strategy: str, detail: str, need_gain: float | None = None):
-        cost, min_sdf = self.ranker.costs(trajs, points)
+    def _best(self, trajs, points, goal, strategy: str, detail: str, q_now, need_gain: float | None = None):
+        cost, min_sdf = self.ranker.scored(trajs, points, q_now)
         if need_gain is not None:  # retreats: clear, and ending with more clearance than now
             end_sdf = self.ranker.min_sdf(trajs[:, -1:], points)
-            ok = (min_sdf > 0) & (end_sdf > need_gain)
+            ok = is_clear(min_sdf, 0.0) & is_clear(end_sdf, need_gain)
             if not ok.any():
                 return None, f"{len(trajs)} tried, none clear and opening clearance"
             i = int(np.argmax(np.where(ok, end_sdf, -np.inf)))
@@ -185,7 +186,7 @@ class Recovery:
         z *= self.widen
         trajs = p.policy.run(q_now, goal, *_images(snap), z).astype(np.float64)
         trajs = np.clip(trajs, self.lower, self.upper)
-        return self._best(trajs, points, goal, "wider_latent", f"latent scale x{self.widen:g}")
+        return self._best(trajs, points, goal, "wider_latent", f"latent scale x{self.widen:g}", q_now)
 
     def clearance_direction(self, q: np.ndarray, points: np.ndarray, h: float = 0.02) -> np.ndarray | None:
         """Unit joint-space direction that raises the soft-minimum SDF to ``points`` at ``q`` fastest."""
@@ -234,10 +235,9 @@ class Recovery:
         s = (np.arange(1, k + 1) / k)[None, :, None]
         leg1 = q_now[None, None] + s * (wps[:, None] - q_now[None, None])
         leg2 = wps[:, None] + s * (goal[None, None] - wps[:, None])
-        sdf = self.ranker.min_sdf(np.concatenate([leg1, leg2]), points)
-        worst = np.minimum(sdf[: len(wps)], sdf[len(wps):])
+        worst = np.minimum(self.ranker.min_sdf(leg1, points, q_now), self.ranker.min_sdf(leg2, points, wps))
         length = np.linalg.norm(wps - q_now, axis=1) + np.linalg.norm(goal - wps, axis=1)
-        order = np.lexsort((length, -worst, worst <= self.clearance))  # clear both ways first, then short, then roomy
+        order = np.lexsort((length, -worst, ~is_clear(worst, self.clearance)))  # clear both ways, short, roomy
         return wps[order]
 
     def continuing(self, q_now, goal, snap, points) -> Way | None:
@@ -254,10 +254,11 @@ class Recovery:
         trajs = p.policy.run(q_now, self.waypoint, *_images(snap), z).astype(np.float64)
         trajs = np.clip(np.concatenate([trajs, _line(q_now, self.waypoint, trajs.shape[1])[None]]), self.lower,
                         self.upper)
-        min_sdf = self.ranker.min_sdf(trajs, points)
-        if not (min_sdf > self.clearance).any():
+        min_sdf = self.ranker.min_sdf(trajs, points, q_now)
+        clear = is_clear(min_sdf, self.clearance)
+        if not clear.any():
             return None
-        i = int(np.argmin(np.where(min_sdf > self.clearance, _path_length(q_now, trajs), np.inf)))
+        i = int(np.argmin(np.where(clear, _path_length(q_now, trajs), np.inf)))
         self.uses["intermediate_goal"] += 1
         return Way(trajs[i], "intermediate_goal", float(min_sdf[i]), "approaching the waypoint")
 
@@ -285,8 +286,8 @@ class Recovery:
             trajs.append(_line(q_now, g, k)[None])
             owners += [gi] * (m + 1)
         trajs = np.clip(np.concatenate(trajs), self.lower, self.upper)
-        cost, min_sdf = self.ranker.costs(trajs, points)
-        clear = min_sdf > self.clearance
+        cost, min_sdf = self.ranker.scored(trajs, points, q_now)
+        clear = is_clear(min_sdf, self.clearance)
         if not clear.any():
             self.waypoint = None
             return None, f"{len(goals)} waypoints, closest SDF {float(min_sdf.max()):+.3f} m"
@@ -314,7 +315,7 @@ class Recovery:
         trajs = np.clip(np.array(trajs), self.lower, self.upper)
         now_sdf = self.ranker.min_sdf(q_now[None, None], points)
         return self._best(trajs, points, goal, "retreat", "back along the path or away from the nearest points",
-                          need_gain=float(now_sdf[0]))
+                          q_now, need_gain=float(now_sdf[0]))
 
 
 def _line(q_now, target, k: int) -> np.ndarray:

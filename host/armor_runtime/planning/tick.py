@@ -137,7 +137,7 @@ class Runtime:
             t1 = clock()
             cands = self.planner.plan(q_now, goal, snap)
             t2 = clock()
-            ranking = self.ranker.rank(cands, cloud.points, goal)
+            ranking = self.ranker.rank(cands, cloud.points, goal, q_now)
             t3 = clock()
             times.update(perceive=t1 - t0, infer=t2 - t1, rank=t3 - t2)
             if ranking.winner is None:
@@ -166,7 +166,7 @@ class Runtime:
         """Shape ``chunk`` into the command stream, re-check what the executor made of it, clamp, send."""
         traj, adopted = self.executor.shape(chunk, q_now, t_plan)
         if traj is not chunk:
-            sdf = self.ranker.min_sdf(traj[None], cloud.points)
+            sdf = self.ranker.min_sdf(traj[None], cloud.points, q_now)
             if not self.ranker.is_clear(sdf)[0]:  # the shaped trajectory was never ranked: it must be clear too
                 self.executor.fallbacks += 1
                 self.executor.drop_commitment()

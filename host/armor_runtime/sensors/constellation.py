@@ -29,6 +29,7 @@ File format::
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -281,3 +282,15 @@ def mounting_problems(const: Constellation, robot: RobotModel, q=None) -> list[s
             out.append(f"{where} faces into its link (axis {np.round(axis, 2).tolist()} in the base frame at the "
                        "zero pose); turn its rpy so that +z points away from the body")
     return out
+
+
+def policy_constellation(constellation: Constellation, image_size: tuple[int, int] | None) -> Constellation:
+    """The rig as the policy and perception see it: every sensor's optics at the downsampled image
+    size ``(width, height)`` (the D435 policy images), the same rays over the same field of view;
+    ``None`` keeps the constellation as it is."""
+    if image_size is None:
+        return constellation
+    w, h = image_size
+    opt = {k: dataclasses.replace(o, width=w, height=h) for k, o in constellation.optics.items()}
+    sensors = [dataclasses.replace(s, optics=opt[s.optics.name]) for s in constellation.sensors]
+    return Constellation(constellation.name, sensors, opt, constellation.path)

@@ -33,7 +33,7 @@ def _read(path):
 def test_schema_and_attributes(one_shard):
     with h5py.File(one_shard) as f:
         rows = int(f.attrs["written"])
-        assert rows >= 10 and f.attrs["scenes_written"] == 10 and f.attrs["generator_version"] == "4"
+        assert rows >= 10 and f.attrs["scenes_written"] == 10 and f.attrs["generator_version"] == "5"
         assert f["qpos"].shape == (rows, 14) and f["qpos"].dtype == np.float32
         assert f["actions"].shape == (rows, 15, 14)
         assert f["tof_depth"].shape == (rows, 40, 8, 8) and f["tof_valid"].dtype == bool
@@ -241,8 +241,10 @@ def test_stats_command(one_shard, tmp_path, capsys):
 
 
 def test_independent_checker_agrees_with_the_generator(one_shard):
-    """Pinocchio + Coal on the URDF (tests/training/sim/independent_check.py) and MuJoCo on the MJCF
-    measure the same clearances; the checker is what the issue's acceptance figures use."""
+    """Pinocchio + Coal on the URDF (tests/training/sim/independent_check.py), an implementation
+    independent of the generator: the URDF geometry keeps at least the clearance the generator's rule
+    measured on the sphere model that covers it (generator v5), and every straight line that
+    collides on the URDF collides under the rule too."""
     import independent_check as ic
 
     from armor_runtime.robot.model import RobotModel
@@ -254,10 +256,12 @@ def test_independent_checker_agrees_with_the_generator(one_shard):
     res = ic.check_rows(checker, rows, float(attrs["rate_hz"]))
     d = _read(one_shard)
     has = np.isfinite(d["clearance"])
-    np.testing.assert_allclose(res["clearance"][has], d["clearance"][has], atol=1e-3)
+    assert np.all(res["clearance"][has] >= d["clearance"][has] - 2e-3)  # between the rule's check points
+    assert np.all(res["clearance"][has] > 0)
     assert np.all(np.isinf(res["clearance"][~has]))
     sc = d["straight_clearance"]
-    assert np.all((res["straight"][np.isfinite(sc)] < 0) == (sc[np.isfinite(sc)] < 0))
+    fin = np.isfinite(sc)
+    assert np.all(sc[fin][res["straight"][fin] < 0] < 0)
     assert not res["self"].any() and np.all(res["speed"] <= 1.0 + 1e-6)
     inside = json.dumps({"obstacles": [{"kind": "sphere", "pos": [0.0, 0.0, 0.0], "quat": [1, 0, 0, 0],
                                         "size": [0.03]}]})  # inside the torso
@@ -274,7 +278,7 @@ def test_sigterm_and_ctrl_c_stop_cleanly_and_the_run_resumes(tmp_path):
     import sys
     import time
 
-    cmd = [sys.executable, "-m", "armor_train.cli", "datagen", "--count", "20", "--seed", "2", "--out",
+    cmd = [sys.executable, "-m", "armor_train.cli", "datagen", "--count", "400", "--seed", "2", "--out",
            str(tmp_path), "--workers", "2", "--no-progress"]
     shard = tmp_path / "shard-00000-of-00001.h5"
     for code, stop in ((143, lambda p: p.send_signal(signal.SIGTERM)),
@@ -283,7 +287,7 @@ def test_sigterm_and_ctrl_c_stop_cleanly_and_the_run_resumes(tmp_path):
         t0 = time.monotonic()
         while not shard.exists() and p.poll() is None and time.monotonic() - t0 < 120:
             time.sleep(0.1)  # the shard exists once the run has started (and handles the signals)
-        time.sleep(2)
+        time.sleep(1)
         stop(p)
         out, err = p.communicate(timeout=60)
         if p.returncode == 0:  # finished before the signal on a fast machine: nothing to interrupt
@@ -292,5 +296,5 @@ def test_sigterm_and_ctrl_c_stop_cleanly_and_the_run_resumes(tmp_path):
         assert "Traceback" not in err
     assert subprocess.run(cmd, capture_output=True, text=True).returncode == 0
     with DatasetReader(tmp_path) as r:
-        assert len(np.unique(r.column("seed"))) == 20
-        np.testing.assert_array_equal(np.unique(r.column("index")), np.arange(20))
+        assert len(np.unique(r.column("seed"))) == 400
+        np.testing.assert_array_equal(np.unique(r.column("index")), np.arange(400))

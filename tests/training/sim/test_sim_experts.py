@@ -1,12 +1,13 @@
-"""The three expert strategies, checked with MuJoCo's ground-truth geometry."""
+"""The three expert strategies, checked with the clearance rule and MuJoCo's ground-truth geometry."""
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from armor_runtime.robot import clearance
 from armor_train.motions.generator import MotionGenerator
-from armor_train.sim.experts import Expert, ExpertConfig, brake_profile, densify
+from armor_train.sim.experts import NOISE_ALLOWANCE_M, Expert, ExpertConfig, brake_profile, densify
 from armor_train.strategies import AVOIDANCE, ESTOP, FREE
 
 
@@ -35,34 +36,48 @@ def _sample(expert, gen, strategy, seed):
 FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
+def _rule(robot, scene, path, substeps):
+    """The clearance rule's distance per densified pose and obstacle (armor_runtime.robot.clearance)."""
+    return clearance.sphere_gaps(robot, densify(path, substeps), [o.signed_distance for o in scene.obstacles])
+
+
 @FAST
 @given(seed=st.integers(0, 2**32 - 1))
 def test_avoidance_path_never_touches_and_obstacles_are_near(expert, gen, seed):
+    """Generator v5: every expert is clear by the runtime's margin plus the noise allowance under the
+    one clearance rule (sphere model, true primitives), every obstacle within TIGHT_M beyond that, and
+    MuJoCo (the URDF geometry the spheres cover) finds no contact anywhere."""
     ex = _sample(expert, gen, AVOIDANCE, seed)
     cfg = expert.cfg
     sim = expert.sim
+    robot = sim.robot
+    assert cfg.clearance_min == pytest.approx(clearance.MARGIN_M + NOISE_ALLOWANCE_M)
     assert 1 <= len(ex.scene) <= cfg.max_obstacles
     assert ex.actions.shape == (cfg.chunk, 14)
     np.testing.assert_array_equal(ex.actions[-1], ex.goal)
     sim.set_scene(ex.scene)
     worst = np.full(len(ex.scene), np.inf)
-    for actions, clearance in zip((ex.actions, *ex.alternatives), (ex.clearance, *ex.alt_clearance)):
+    for actions, clear in zip((ex.actions, *ex.alternatives), (ex.clearance, *ex.alt_clearance)):
         np.testing.assert_array_equal(actions[-1], ex.goal)  # every mode: same start, same goal
         path = np.concatenate([ex.qpos[None], actions])
-        fine = densify(path, 12)  # 3x finer than generation
+        fine = densify(path, 12)  # 6x finer than the rule
         for q in fine[::3]:  # MuJoCo reports no contact anywhere, torso and legs included
             sim.set_joints(q)
             assert sim.contacts() == []
-        d = sim.obstacle_distances(fine, 1.0)  # (T, O)
-        assert d.min() >= cfg.clearance_min - 0.004  # between the generation's check points
-        worst = np.minimum(worst, d.min(0))
-        assert clearance == pytest.approx(sim.obstacle_distances(densify(path, cfg.substeps), 1.0).min())
+        d = _rule(robot, ex.scene, path, 12)  # (T, O)
+        assert d.min() >= cfg.clearance_min - 0.004  # between the rule's check points
+        # the spheres cover the URDF geometry to within about a centimetre (docs/robot.md): the URDF
+        # keeps at least the runtime's margin too
+        assert sim.obstacle_distances(fine, 1.0).min() >= clearance.MARGIN_M
+        worst = np.minimum(worst, _rule(robot, ex.scene, path, cfg.substeps).min(0))
+        assert clear == pytest.approx(_rule(robot, ex.scene, path, cfg.substeps).min())
+        assert clearance.is_clear(clear, cfg.clearance_min - 1e-9)
         v = np.abs(np.diff(path, axis=0)) * 15
         assert np.all(v <= sim.robot.velocity_limit * cfg.speed_limit + 1e-9)
     clutter = worst[1:] if ex.blocker == 0 else worst
     assert np.all(clutter <= cfg.clearance_max + 0.003 + 1e-6)  # tight: every obstacle is near the paths
     s = np.linspace(0, 1, cfg.chunk + 1)[:, None]
-    straight = sim.obstacle_distances(densify(ex.qpos + s * (ex.goal - ex.qpos), cfg.substeps), 1.0)
+    straight = _rule(robot, ex.scene, ex.qpos + s * (ex.goal - ex.qpos), cfg.substeps)
     assert ex.straight_clearance == pytest.approx(straight.min())
     if ex.blocker == 0:  # the blocker lies across the straight line; the experts go round it
         assert straight[:, 0].min() < 0
@@ -78,15 +93,16 @@ def test_estop_goal_inside_obstacle_and_stops_short(expert, gen, seed):
     hands_goal = robot.hand_positions(ex.goal)
     assert np.min(ex.scene.signed_distance(hands_goal)) < 0  # the goal's hand is inside the obstacle
     sim.set_scene(ex.scene)
-    executed = densify(np.concatenate([ex.qpos[None], ex.actions]), 8)
-    d = sim.obstacle_distances(executed, 1.0).min(1)
-    assert d.min() >= expert.cfg.estop_margin - 0.005  # stops short of contact
+    executed = np.concatenate([ex.qpos[None], ex.actions])
+    d = _rule(robot, ex.scene, executed, 8).min(1)
+    assert d.min() >= expert.cfg.estop_margin - 0.005  # the executed stop keeps the margin
+    assert clearance.is_clear(d.min(), clearance.MARGIN_M)  # ... which the runtime's rule admits
     sim.set_joints(ex.actions[-1])
     assert sim.contacts() == []
     # it follows the motion and comes to rest at the last pose before the margin is crossed
     cfg = expert.cfg
     dense = densify(expert.last_window, cfg.substeps)
-    dist = sim.obstacle_distances(dense, 1.0).min(1)
+    dist = _rule(robot, ex.scene, expert.last_window, cfg.substeps)[:, 0]
     stop = int(np.flatnonzero(dist < cfg.estop_margin)[0]) - 1  # the goal is inside: some pose crosses
     assert stop < len(dense) - 1
     steps = np.arange(1, cfg.chunk + 1) * cfg.substeps

@@ -11,14 +11,19 @@ def register(sub) -> None:
         description="Per strategy: obstacles per scene, clearance distribution, share of scenes whose straight "
                     "joint-space line from start to goal collides, share of scenes with more than one expert, "
                     "peak speed against the URDF velocity limits, how far hand paths bend, share from AMASS and "
-                    "fallbacks. Draws a few avoidance scenes (robot, obstacles, expert and straight-line hand "
-                    "paths).",
+                    "fallbacks. For avoidance rows, the share whose expert chunk (and straight line) the runtime's "
+                    "own perception and ranker would execute from the row's stored images, and how far perceived "
+                    "points lie off the true surfaces. Draws a few avoidance scenes (robot, obstacles, expert and "
+                    "straight-line hand paths).",
         epilog="example:\n  armor-train stats build/data --png build/stats.png --json build/stats.json",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("data", nargs="+", help="dataset folder(s) or shard files")
     p.add_argument("--png", default="build/stats.png", help="picture of a few samples (default build/stats.png)")
     p.add_argument("--samples", type=int, default=4, help="scenes in the picture (default 4)")
     p.add_argument("--json", default=None, help="also write the numbers as JSON here")
+    p.add_argument("--admission-rows", type=int, default=2000,
+                   help="avoidance rows (evenly spaced) whose expert and straight line the runtime's perception and "
+                        "ranker check from the stored images (default 2000; 0: skip)")
     p.set_defaults(func=main)
 
 
@@ -32,8 +37,10 @@ def main(args) -> int:
 
     if not 1 <= args.samples <= 12:
         raise InputError(f"--samples must be 1-12, got {args.samples}")
+    if args.admission_rows < 0:
+        raise InputError(f"--admission-rows must be >= 0, got {args.admission_rows}")
     data = [Path(d) for d in args.data]
-    st = dataset_stats(data)
+    st = dataset_stats(data, admission_rows=args.admission_rows)
     print(format_stats(st))
     if args.json:
         try:
@@ -42,7 +49,10 @@ def main(args) -> int:
         except OSError as e:
             raise InputError(f"{args.json}: cannot write ({e.strerror})") from None
     try:
-        plot_samples(data, Path(args.png), args.samples)
+        from ..sim.experts import CLEARANCE_MIN_M
+
+        v5 = st["generator_version"] not in ("?", "3", "4")  # v5 experts keep CLEARANCE_MIN_M: draw its shell
+        plot_samples(data, Path(args.png), args.samples, margin=CLEARANCE_MIN_M if v5 else None)
     except OSError as e:
         raise InputError(f"{args.png}: cannot write ({e.strerror})") from None
     print(f"picture: {args.png}")

@@ -36,7 +36,7 @@ from armor_runtime.planning.perception import Perception
 from armor_runtime.planning.safety import Safety
 from armor_runtime.planning.tick import Runtime
 from armor_runtime.robot.model import RobotModel
-from armor_runtime.sensors.constellation import Constellation
+from armor_runtime.sensors.constellation import policy_constellation
 from armor_runtime.service.config import PlannerConfig, RobotConfig, RuntimeConfig
 
 METHODS = ("armor", "act", "blind", "rrt", "straight", "hold")
@@ -52,16 +52,6 @@ class Decision:
     command: Command
     seconds: float  # computation time of this decision
     planned: bool  # a plan was made (False: an earlier plan was re-checked and kept)
-
-
-def policy_constellation(constellation: Constellation, image_size: tuple[int, int] | None) -> Constellation:
-    """The rig as the policy and perception see it: D435 optics at the downsampled image size."""
-    if image_size is None:
-        return constellation
-    w, h = image_size
-    opt = {k: dataclasses.replace(o, width=w, height=h) for k, o in constellation.optics.items()}
-    sensors = [dataclasses.replace(s, optics=opt[s.optics.name]) for s in constellation.sensors]
-    return Constellation(constellation.name, sensors, opt, constellation.path)
 
 
 def snapshot(depth: np.ndarray, valid: np.ndarray, t: float, seq: int) -> Snapshot:

@@ -4,20 +4,27 @@ Each sample starts at a pose ``q0`` of a human motion; its goal is the motion's 
 second (``chunk`` control steps) ahead, and the expert action chunk is ``(chunk, 14)``
 absolute joint targets at the control rate.
 
-- **Collision avoidance** (``AVOIDANCE``): the expert is the motion itself. Obstacles are
-  placed tightly around the volume the robot sweeps during that second: each obstacle is
-  pushed along a random direction until its exact MuJoCo distance to the swept robot
-  (checked at ``substeps`` poses per control step, every robot link, the torso included) is
-  a target clearance drawn from ``[clearance_min, clearance_max]`` (2-6 cm by default).
-  The minimum clearance (2 cm) is about twice the ToF noise at arm's length (sigma 5.6 mm
-  at < 0.3 m) plus the position error of a 15 Hz position-controlled arm, so a policy that
-  imitates the expert exactly is never in contact. The sample is kept only if every
-  obstacle ends within that band.
+Generator v5 measures every clearance with the kit's one rule (``armor_runtime.robot.clearance``):
+the runtime's sphere model at every pose the arm passes through (the control steps densified,
+from the start pose) against the obstacles' exact signed distance. An expert is accepted only if
+it is clear by ``clearance_min`` = the runtime's margin (2 cm) plus the sensor-noise allowance
+(:data:`NOISE_ALLOWANCE_M`, ``docs/simulation.md``), so the runtime, which checks the same rule
+against the perceived cloud, admits what the data teach. MuJoCo is used for self-collision
+and the sensors, not for these distances (v4 certified clearance on MuJoCo's URDF geometry,
+which the spheres over-cover by up to 2 cm: the runtime admitted 31 % of v4's avoidance experts).
+
+- **Collision avoidance** (``AVOIDANCE``): the expert is the motion itself or a planned
+  detour. Obstacles are placed tightly around the volume the robot sweeps during that second:
+  each obstacle is pushed along a random direction until its distance to the swept sphere
+  model is a target clearance drawn from ``[clearance_min, clearance_max]`` (4-7 cm by
+  default: clear by the margin and allowance, and within 3 cm beyond that). The sample is
+  kept only if every obstacle ends within that band.
 - **Emergency stop** (``ESTOP``): an obstacle contains the goal pose's hand point (the hand
   that moves farther); the current pose is at least ``estop_margin + 2 cm`` away from it.
   The expert follows the motion toward the goal, brakes with a constant deceleration
   (``brake_steps``, 0.2 s) and comes to rest at the last pose of the motion whose distance
-  to the obstacle is still at least ``estop_margin`` (3 cm), then holds it. Both arms stop:
+  to the obstacle is still at least ``estop_margin`` (``clearance_min``), then holds it; the
+  executed stop must keep that margin. Both arms stop:
   it is an emergency stop of the robot, not of one hand.
 - **Free motion** (``FREE``): no obstacles; the expert interpolates linearly in joint space
   from ``q0`` to the goal over the chunk.
@@ -32,29 +39,41 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armor_runtime.robot import clearance as rule
+
 from ..motions import CONTROL_RATE_HZ
 from ..strategies import AVOIDANCE, ESTOP, FREE
 from .scene import Obstacle, Scene
 from .simulator import Simulator
 
+#: How far a perceived point may lie from the true surface (m): the p95 of ``|SDF|`` of the runtime's
+#: perceived ToF points within 0.2 m of the robot to the scenes' true primitives, 1.6 cm over
+#: generator scenes (``armor-train stats``, "perceived points off the surface"), rounded up to 5 mm
+#: (docs/simulation.md, "Generator v5"). The D435 rig's is 0.3 cm: the ToF rig decides.
+NOISE_ALLOWANCE_M = 0.02
+#: Experts keep the runtime's margin plus the allowance from every obstacle ...
+CLEARANCE_MIN_M = rule.MARGIN_M + NOISE_ALLOWANCE_M
+#: ... and the scene stays tight: every obstacle within this much more.
+TIGHT_M = 0.03
+
 
 @dataclass(frozen=True)
 class ExpertConfig:
     chunk: int = 15
-    substeps: int = 4  # poses checked per control step along the expert path
-    clearance_min: float = 0.01
-    clearance_max: float = 0.04
+    substeps: int = rule.SUBSTEPS  # poses checked per control step along the expert path (the clearance rule's)
+    clearance_min: float = CLEARANCE_MIN_M  # sphere-model clearance every expert keeps from every obstacle
+    clearance_max: float = CLEARANCE_MIN_M + TIGHT_M  # and every obstacle comes at least this close
     min_obstacles: int = 2  # around the path (clutter and context), besides any blocker
     max_obstacles: int = 8  # in all, blocker included
-    estop_margin: float = 0.03
+    estop_margin: float = CLEARANCE_MIN_M
     brake_steps: float = 3.0  # e-stop deceleration from the motion's pace to rest, in control steps (0.2 s)
     min_hand_travel: float = 0.08  # e-stop windows need the hand to move toward the obstacle
     box_edge: tuple[float, float] = (0.05, 0.40)
     sphere_radius: tuple[float, float] = (0.03, 0.15)
     rod_radius: tuple[float, float] = (0.02, 0.10)
     rod_length: tuple[float, float] = (0.10, 0.60)
-    blocked_share: float = 0.85  # avoidance scenes with an obstacle across the straight joint-space line
-    multimodal_share: float = 0.45  # blocked scenes that look for several expert paths
+    blocked_share: float = 0.95  # avoidance scenes with an obstacle across the straight joint-space line
+    multimodal_share: float = 0.6  # blocked scenes that look for several expert paths
     max_modes: int = 3
     detour: tuple[float, float] = (0.3, 0.8)  # rad, size of a planned detour's mid-chunk offset
     detour_candidates: int = 2  # random detour directions, each tried both ways
@@ -84,10 +103,14 @@ class ExpertSample:
 
 
 def densify(q_path: np.ndarray, substeps: int) -> np.ndarray:
-    """Linear interpolation between control poses: ``(T, 14) -> ((T-1)*substeps + 1, 14)``."""
-    s = np.arange(substeps) / substeps
-    mid = q_path[:-1, None] + s[None, :, None] * (q_path[1:] - q_path[:-1])[:, None]
-    return np.concatenate([mid.reshape(-1, q_path.shape[1]), q_path[-1:]])
+    """Linear interpolation between control poses: ``(T, 14) -> ((T-1)*substeps + 1, 14)`` (the clearance rule's)."""
+    return rule.densify(q_path, substeps)
+
+
+def swept_gaps(robot, obstacles, q_path: np.ndarray, substeps: int) -> np.ndarray:
+    """The clearance rule's distance of each obstacle to the sphere model swept along ``q_path (T, 14)``
+    (start pose first, densified): ``(T', O)`` per densified pose and obstacle, metres."""
+    return rule.sphere_gaps(robot, densify(q_path, substeps), [o.signed_distance for o in obstacles])
 
 
 _ESTOP_TOLERANCE_M = 0.005  # how far an executed e-stop may fall short of estop_margin (between samples)
@@ -167,12 +190,12 @@ class Expert:
         plus a smooth mid-chunk joint offset, both signs of random directions), each within
         the joint and velocity limits and free of self-collision; (2) in ``blocked_share`` of
         scenes, a blocker (sphere or capsule) centred on the robot along the straight
-        joint-space line from start to goal and sized by MuJoCo's exact distance so that the
-        chosen expert paths clear it by a target clearance; in ``multimodal_share`` of them
+        joint-space line from start to goal and sized by its exact distance to the swept sphere
+        model so that the chosen expert paths clear it by a target clearance; in ``multimodal_share`` of them
         the blocker is put where two or more candidates clear it (e.g. round either side),
         each kept as an expert; (3) clutter and scene context pushed to 1-4 cm of the union
-        of the experts' swept volumes; (4) a final MuJoCo check of every expert at
-        ``substeps`` poses per control step, every robot geom, torso and legs included.
+        of the experts' swept volumes; (4) a final check of every expert by the clearance rule
+        (every sphere, torso and legs included, at ``substeps`` poses per control step).
         """
         cfg = self.cfg
         path = window[: cfg.chunk + 1]
@@ -188,21 +211,19 @@ class Expert:
         union = np.concatenate([densify(m, 2) for m in modes])
         n_clutter = int(rng.integers(cfg.min_obstacles, cfg.max_obstacles - (blocker is not None) + 1))
         clutter = self._place_clutter(union, n_clutter, rng)
-        obstacles = ([blocker] if blocker is not None else []) + clutter
-        self.sim.set_scene(Scene(tuple(obstacles)).canonical())
-        d = np.stack([self.sim.obstacle_distances(densify(m, cfg.substeps), 1.0).min(0) for m in modes])  # (M, O)
+        obstacles = Scene(tuple(([blocker] if blocker is not None else []) + clutter)).canonical().obstacles
+        robot = self.sim.robot
+        d = np.stack([swept_gaps(robot, obstacles, m, cfg.substeps).min(0) for m in modes])  # (M, O)
         worst = d.min(0)
-        keep = worst >= cfg.clearance_min
+        keep = rule.is_clear(worst, cfg.clearance_min)  # the experts are clear by margin + allowance
         keep[len(obstacles) - len(clutter):] &= worst[len(obstacles) - len(clutter):] <= cfg.clearance_max + 0.003
         if blocker is not None and not keep[0]:
             return None
         if not keep.any():
             return None
-        scene = Scene(tuple(o for o, k in zip(self.sim.scene.obstacles, keep) if k))
+        scene = Scene(tuple(o for o, k in zip(obstacles, keep) if k))
         clear = d[:, keep].min(1)
-        if not keep.all():  # (a rebuild of the same scene would change nothing)
-            self.sim.set_scene(scene)
-        straight_cl = float(self.sim.obstacle_distances(densify(straight, cfg.substeps), 1.0).min())
+        straight_cl = float(swept_gaps(robot, scene.obstacles, straight, cfg.substeps).min())
         if blocker is not None and straight_cl >= 0:  # the blocker must still block the straight line
             return None
         return ExpertSample(AVOIDANCE, q0, goal, modes[0][1:], scene, float(clear[0]),
@@ -270,7 +291,6 @@ class Expert:
         kind = "sphere" if rng.random() < 0.6 else "capsule"
         quat = random_quat(rng)
         length = float(rng.uniform(0.05, 0.3))
-        built = False
         for p in order[:3]:
             ok = np.flatnonzero(gaps[:, p] >= need)
             if ok.size == 0:
@@ -278,21 +298,16 @@ class Expert:
             if not multi:
                 ok = ok[:1] if 0 in ok else ok[np.argsort(-gaps[ok, p])][:1]
             chosen = [cands[k] for k in ok[np.argsort(-gaps[ok, p])]][: cfg.max_modes]
-            thin = (1e-3,) if kind == "sphere" else (1e-3, length)
             pos = tuple(float(v) for v in pts[p])
-            if built:
-                self.sim.move_obstacle(0, pos, thin)
-            else:
-                self.sim.set_scene(Scene((Obstacle(kind, pos, quat, thin),)))
-                built = True
-            dist = min(float(self.sim.obstacle_distances(densify(m, cfg.substeps), 1.0).min()) for m in chosen) + 1e-3
+            thin = Obstacle(kind, pos, quat, (1e-3,) if kind == "sphere" else (1e-3, length))
+            # a sphere's or capsule's distance shrinks exactly with its radius
+            dist = min(float(swept_gaps(r, [thin], m, cfg.substeps).min()) for m in chosen) + 1e-3
             radius = min(dist - target, cfg.blocker_radius[1])
             if radius < cfg.blocker_radius[0]:
                 continue
-            size = (radius,) if kind == "sphere" else (radius, length)
-            self.sim.move_obstacle(0, pos, size)  # the exact distance to a sphere or capsule shrinks with its radius
-            if self.sim.obstacle_distances(densify(straight, 2), 1.0).min() < 0:
-                return chosen, self.sim.scene.obstacles[0]
+            blocker = Obstacle(kind, pos, quat, (radius,) if kind == "sphere" else (radius, length))
+            if swept_gaps(r, [blocker], straight, 2).min() < 0:
+                return chosen, blocker
         return [path], None
 
     def _context(self, union_pts: np.ndarray, rng):
@@ -344,16 +359,19 @@ class Expert:
             targets.append(target)
             s0.append(start)
         anchors, dirs, targets, s = np.array(anchors), np.array(dirs), np.array(targets), np.array(s0)
-        self.sim.set_scene(Scene(tuple(Obstacle(kd, tuple(a + d * si), q, sz)
-                                       for (kd, sz, q), a, d, si in zip(shapes, anchors, dirs, s))))
-        for _ in range(8):  # fixed-point steps along each direction
-            f = self.sim.obstacle_distances(union, 0.5).min(0)
+
+        def placed():
+            return [Obstacle(kd, tuple(float(v) for v in a + d * si), q, sz)
+                    for (kd, sz, q), a, d, si in zip(shapes, anchors, dirs, s)]
+
+        centres = self.sim.robot.sphere_centers(union).reshape(-1, 3)  # every sphere, torso included
+        radius = np.tile(self.sim.robot.spheres.radius, len(union))
+        for _ in range(8):  # fixed-point steps along each direction (the clearance rule's distance)
+            f = np.minimum([(o.signed_distance(centres) - radius).min() for o in placed()], 0.5)
             if np.all(np.abs(f - targets) < 0.003):
                 break
             s = s + np.clip(targets - f, -0.3, 0.3)
-            for i in range(n):
-                self.sim.move_obstacle(i, anchors[i] + dirs[i] * s[i])
-        return [o for o, si in zip(self.sim.scene.obstacles, s) if si > 0]
+        return [o for o, si in zip(placed(), s) if si > 0]
 
     def estop(self, window: np.ndarray, rng: np.random.Generator) -> ExpertSample | None:
         cfg = self.cfg
@@ -367,29 +385,28 @@ class Expert:
         g = hands[1, side]
         kind, size = random_shape(rng, cfg)
         quat = random_quat(rng)
+        robot = self.sim.robot
         for _ in range(10):
             inner = self._inner_offset(kind, size, rng)
             rot = Obstacle(kind, (0, 0, 0), quat, size).rotation()
-            obs = Obstacle(kind, tuple(g - rot @ inner), quat, size)
-            if obs.signed_distance(g) < -0.005:
-                self.sim.set_scene(Scene((obs,)))
-                if self.sim.obstacle_distances(q0, 1.0).min() >= cfg.estop_margin + 0.02:
-                    break
+            obs = Scene((Obstacle(kind, tuple(g - rot @ inner), quat, size),)).canonical().obstacles[0]
+            inside = obs.signed_distance(g) < -0.005
+            if inside and rule.is_clear(swept_gaps(robot, [obs], q0[None], 1).min(), cfg.estop_margin + 0.02):
+                break
             size = tuple(v * 0.75 for v in size)
         else:
             return None
         dense = densify(path, cfg.substeps)
-        dist = self.sim.obstacle_distances(dense, 1.0).min(1)
-        bad = np.flatnonzero(dist < cfg.estop_margin)
+        dist = swept_gaps(robot, [obs], dense, 1)[:, 0]
+        bad = np.flatnonzero(~rule.is_clear(dist, cfg.estop_margin))
         stop = max(int(bad[0]) - 1, 0) if bad.size else len(dense) - 1
         actions = along(dense, brake_profile(cfg.chunk, cfg.substeps, stop, cfg.brake_steps))
-        executed = densify(np.concatenate([q0[None], actions]), cfg.substeps)
-        clearance = float(self.sim.obstacle_distances(executed, 1.0).min())
-        if clearance < cfg.estop_margin - _ESTOP_TOLERANCE_M:
+        clearance = float(swept_gaps(robot, [obs], np.concatenate([q0[None], actions]), cfg.substeps).min())
+        if not rule.is_clear(clearance, cfg.estop_margin - _ESTOP_TOLERANCE_M):
             # the executed stop must keep the margin it promises; at scale 2 rows in 11 987 did not
             # (one 4.7 mm inside its obstacle, docs/simulation.md): such a scene is not an example
             return None
-        return ExpertSample(ESTOP, q0, goal, actions, self.sim.scene, clearance)
+        return ExpertSample(ESTOP, q0, goal, actions, Scene((obs,)), clearance)
 
     @staticmethod
     def _inner_offset(kind, size, rng) -> np.ndarray:
@@ -411,4 +428,4 @@ class Expert:
         return self.free(window)
 
 
-__all__ = ["Expert", "ExpertConfig", "ExpertSample", "along", "brake_profile", "densify"]
+__all__ = ["Expert", "ExpertConfig", "ExpertSample", "along", "brake_profile", "densify", "swept_gaps"]
