@@ -105,15 +105,24 @@ def _profile(n: int = 60) -> None:
         f.samples(s)
     prof.disable()
     st = pstats.Stats(prof).stats
-    total = sum(v[2] for k, v in st.items() if k[2] == "samples")
-    stages = {"expert search (avoidance: candidates, blocker, clutter)": ("avoidance",),
-              "emergency-stop search": ("estop",), "clearance rule (sphere model vs primitives)": ("sphere_gaps",),
-              "self-collision (MuJoCo)": ("self_collisions",), "motion generator": ("generate",),
-              "ToF rendering": ("tof_depth",), "scene build (MuJoCo model)": ("set_scene",)}
-    print(f"profile of {n} default-mix scenes, one worker: {total:.2f} s")
-    for label, names in stages.items():
-        cum = sum(v[3] for k, v in st.items() if k[2] in names)
-        print(f"  {label:55s} {cum:6.2f} s  {100 * cum / max(total, 1e-9):5.1f} %")
+
+    def cum(name: str, file: str = "") -> float:
+        return sum(v[3] for k, v in st.items() if k[2] == name and k[0].endswith(file))
+
+    total = cum("samples", "datagen.py")
+    stages = (("expert search, avoidance (candidates, blocker, clutter, final check)", cum("avoidance", "experts.py")),
+              ("  of which the clearance rule (sphere model vs primitives)", cum("sphere_gaps")),
+              ("  of which self-collision checks of candidate paths (MuJoCo)", cum("_feasible", "experts.py")),
+              ("  of which the blocker's placement (k-d tree gaps, sizing)", cum("_place_blocker", "experts.py")),
+              ("  of which clutter pushed to its target clearance", cum("_place_clutter", "experts.py")),
+              ("  of which obstacle SDFs (all of the above)", cum("signed_distance", "scene.py")),
+              ("expert search, emergency stop", cum("estop", "experts.py")),
+              ("motion windows (generator + self-collision)", cum("_window", "datagen.py")),
+              ("ToF rendering (40 sensors, 9 sub-rays per zone)", cum("tof_depth")),
+              ("scene build for rendering (MuJoCo model from XML)", cum("set_scene")))
+    print(f"profile of {n} default-mix scenes, one worker, cProfile on: {total:.2f} s")
+    for label, t in stages:
+        print(f"  {label:72s} {t:6.2f} s  {100 * t / max(total, 1e-9):5.1f} %")
 
 
 def _mix_time(t: dict, mix) -> float:
