@@ -319,7 +319,7 @@ class DatasetReader:
         self.chunk = int(self.attrs["chunk"])
         self.rate_hz = float(self.attrs["rate_hz"])
         self.offsets = np.concatenate([[0], np.cumsum(self.counts)])
-        self.has_exo = "exo_depth" in self._h5[0]
+        self.has_exo = all("exo_depth" in f for f in self._h5)  # every shard (an --add-exo pass may be under way)
 
     def __len__(self) -> int:
         return int(self.offsets[-1])

@@ -44,7 +44,8 @@ class PolicyDataset(Dataset):
         self.directory = Path(directory)
         with DatasetReader(directory) as reader:
             if sensor == "exo" and not reader.has_exo:
-                raise InputError(f"{directory}: no exocentric images (generate with 'armor-train datagen --exo')")
+                raise InputError(f"{directory}: not every shard has exocentric images "
+                                 f"(add them: armor-train datagen --add-exo {directory})")
             self.shards = list(reader.files)
             rows = reader.indices(split)
             if limit is not None:
