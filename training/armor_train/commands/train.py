@@ -49,6 +49,12 @@ def register(sub) -> None:
                    help="CPU threads for torch (default: torch's choice; 1 avoids oversubscription on busy CPUs)")
     p.add_argument("--no-amp", action="store_true", help="disable bfloat16 autocast on GPU")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--init", default=None, metavar="CHECKPOINT",
+                   help="warm start from a training checkpoint (e.g. a shipped one, "
+                        "training/armor_train/models/*.ckpt.pt) on this run's data; its history continues")
+    p.add_argument("--gate-rows", type=int, default=128, metavar="N",
+                   help="validation avoidance rows for the gate figures at each validation (MuJoCo collisions, "
+                        "runtime admission, progress; docs/policy.md); 0: off (default 128)")
     p.add_argument("--pretrained-backbone", default=None, metavar="PT",
                    help="torchvision ResNet-18 state_dict (.pth); first conv averaged from RGB")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -73,6 +79,8 @@ def run(args) -> int:
 
     from ..policy.train import Stopped, TrainOptions, train
 
+    if args.gate_rows < 0:
+        raise InputError(f"--gate-rows {args.gate_rows}: must be >= 0")
     if args.threads is not None:
         if args.threads < 1:
             raise InputError(f"--threads {args.threads}: must be at least 1")
@@ -83,6 +91,7 @@ def run(args) -> int:
         measure_obs=args.measure_obs, train_samples=args.train_samples,
         val_samples=args.val_samples or None, seed=args.seed,
         constellation=args.constellation, device=args.device, amp=not args.no_amp, resume=args.resume,
+        init=args.init, gate_rows=args.gate_rows,
         pretrained_backbone=args.pretrained_backbone, progress=not args.quiet,
     )
     try:

@@ -106,6 +106,19 @@ class ACTConfig:
     grad_clip: float = 10.0
     #: Training batch size (ACT: 8).
     batch_size: int = 32
+    #: ARMOR-Policy v2 (issue #28, docs/policy.md "Objective v2"): weight of the clearance term, the
+    #: kit's clearance rule against the row's true obstacles (policy/collision.py) on the chunk the
+    #: runtime sends first (z = 0), its endpoint held at the expert's so the term can only bend the
+    #: path (0: off, the v1 objective, L1 + KL).
+    collision_weight: float = 0.0
+    #: The clearance term's margin (m): the generator's, the runtime's 2 cm plus the 2 cm noise
+    #: allowance (armor_train.sim.experts.CLEARANCE_MIN_M), which every expert keeps.
+    collision_margin_m: float = 0.04
+    #: The collision weight ramps from 0 over this many steps (the network first learns to imitate).
+    collision_warmup_steps: int = 0
+    #: Weight of the z = 0 chunk's own L1 against the expert (ties the collision-shaped chunk to
+    #: imitation; only with collision_weight > 0).
+    zero_latent_weight: float = 1.0
 
     def __post_init__(self) -> None:
         def bad(key: str, why: str) -> InputError:
@@ -135,6 +148,12 @@ class ACTConfig:
             raise bad("latent_dropout", f"must be in [0, 1), got {self.latent_dropout!r}")
         if self.kl_free_bits < 0:
             raise bad("kl_free_bits", f"must be >= 0, got {self.kl_free_bits!r}")
+        for key in ("collision_weight", "collision_margin_m", "zero_latent_weight"):
+            if not isinstance(getattr(self, key), (int, float)) or getattr(self, key) < 0:
+                raise bad(key, f"must be a number >= 0, got {getattr(self, key)!r}")
+        cw = self.collision_warmup_steps
+        if not isinstance(cw, int) or isinstance(cw, bool) or cw < 0:
+            raise bad("collision_warmup_steps", f"must be a non-negative integer, got {cw!r}")
         warm = self.kl_warmup_steps
         if not isinstance(warm, int) or isinstance(warm, bool) or warm < 0:
             raise bad("kl_warmup_steps", f"must be a non-negative integer, got {self.kl_warmup_steps!r}")

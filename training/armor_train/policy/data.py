@@ -70,13 +70,26 @@ class PolicyDataset(Dataset):
         self.valid = torch.from_numpy(a[valid_key].astype(np.float32))
         self.strategy = torch.from_numpy(a["strategy"].astype(np.int64))
         self.n_modes = torch.from_numpy(np.asarray(n_modes).astype(np.int64))
+        #: after :meth:`load_obstacles`: each row's true obstacles as padded tensors (policy/collision.py),
+        #: for the v2 objective's clearance term; batches then carry them as ``obs_*``
+        self.obstacles = None
 
     def __len__(self) -> int:
         return self.qpos.shape[0]
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        return {"qpos": self.qpos[i], "goal": self.goal[i], "depth": self.depth[i], "valid": self.valid[i],
-                "actions": self.actions[i], "strategy": self.strategy[i], "n_modes": self.n_modes[i]}
+        out = {"qpos": self.qpos[i], "goal": self.goal[i], "depth": self.depth[i], "valid": self.valid[i],
+               "actions": self.actions[i], "strategy": self.strategy[i], "n_modes": self.n_modes[i]}
+        if self.obstacles is not None:
+            out.update({f"obs_{k}": v[i] for k, v in self.obstacles.items()})
+        return out
+
+    def load_obstacles(self) -> PolicyDataset:
+        """Read every row's scene into :attr:`obstacles` (the v2 objective needs them; about 60 B per row)."""
+        from .collision import obstacle_tensors
+
+        self.obstacles = obstacle_tensors(self.scenes(range(len(self))))
+        return self
 
     def scenes(self, positions) -> list[str]:
         """The stored scene JSON (docs/interfaces.md) of samples at ``positions`` in this split."""

@@ -40,24 +40,30 @@ POSITION_SCALE_M = 0.5
 def chain_constants(robot: RobotModel, constellation: Constellation) -> dict[str, np.ndarray]:
     """The unrolled chains: ``a, b, c (M, MAX_CHAIN, 4, 4)``, ``qidx (M, MAX_CHAIN)`` (14 = a
     constant zero), ``mount (M, 4, 4)``."""
+    return link_chains(robot, [(s.link, s.rotation, s.position, f"sensor {s.id}") for s in constellation.sensors])
+
+
+def link_chains(robot: RobotModel, frames) -> dict[str, np.ndarray]:
+    """:func:`chain_constants` for any frames ``[(link, R (3, 3), t (3,), name), ...]`` fixed to links
+    (a sensor's mount, a link's own frame for its collision spheres)."""
     urdf = robot.urdf
     by_child = {j.child: j for j in urdf.joints.values()}
-    m = len(constellation)
+    m = len(frames)
     a = np.tile(np.eye(4), (m, MAX_CHAIN, 1, 1))
     b = np.zeros((m, MAX_CHAIN, 4, 4))
     c = np.zeros((m, MAX_CHAIN, 4, 4))
     qidx = np.full((m, MAX_CHAIN), robot.n_joints, dtype=np.int64)
     mount = np.tile(np.eye(4), (m, 1, 1))
     arm = {name: k for k, name in enumerate(robot.joint_names)}
-    for i, s in enumerate(constellation.sensors):
-        chain, link = [], s.link
+    for i, (link0, rot, pos, name) in enumerate(frames):
+        chain, link = [], link0
         while link != urdf.root:
             j = by_child[link]
             chain.append(j)
             link = j.parent
         chain.reverse()
         if len(chain) > MAX_CHAIN:
-            raise InputError(f"sensor {s.id} on {s.link}: chain of {len(chain)} joints exceeds {MAX_CHAIN}")
+            raise InputError(f"{name} on {link0}: chain of {len(chain)} joints exceeds {MAX_CHAIN}")
         for k, j in enumerate(chain):
             r0 = rpy_to_matrix(j.rpy)
             a[i, k, :3, :3], a[i, k, :3, 3] = r0, j.xyz
@@ -67,9 +73,21 @@ def chain_constants(robot: RobotModel, constellation: Constellation) -> dict[str
                 c[i, k, :3, :3] = r0 @ kk @ kk
                 qidx[i, k] = arm[j.name]
             elif j.type == "prismatic":
-                raise InputError(f"sensor {s.id}: prismatic joint {j.name!r} in its chain is not supported")
-        mount[i, :3, :3], mount[i, :3, 3] = s.rotation, s.position
+                raise InputError(f"{name}: prismatic joint {j.name!r} in its chain is not supported")
+        mount[i, :3, :3], mount[i, :3, 3] = rot, pos
     return {"a": a, "b": b, "c": c, "qidx": qidx, "mount": mount}
+
+
+def chain_poses(qpos: torch.Tensor, a, b, c, qidx, mount) -> torch.Tensor:
+    """Frames of :func:`link_chains` at ``qpos (B, J)``: ``(B, M, 4, 4)`` in the base frame."""
+    q = torch.cat([qpos, torch.zeros_like(qpos[:, :1])], dim=1)  # (B, J + 1): the last slot is 0
+    ang = q[:, qidx]  # (B, M, K)
+    s, c1 = torch.sin(ang)[..., None, None], (1.0 - torch.cos(ang))[..., None, None]
+    local = a + s * b + c1 * c  # (B, M, K, 4, 4)
+    pose = local[:, :, 0]
+    for k in range(1, local.shape[2]):
+        pose = pose @ local[:, :, k]
+    return pose @ mount
 
 
 def zone_rays(constellation: Constellation, image_hw: tuple[int, int]) -> np.ndarray:
@@ -112,14 +130,7 @@ class SensorKinematics(nn.Module):
             self.ready.fill_(1.0)
 
     def forward(self, qpos: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        q = torch.cat([qpos, torch.zeros_like(qpos[:, :1])], dim=1)  # (B, 15): the last slot is 0
-        ang = q[:, self.qidx]  # (B, M, K)
-        s, c1 = torch.sin(ang)[..., None, None], (1.0 - torch.cos(ang))[..., None, None]
-        local = self.a + s * self.b + c1 * self.c  # (B, M, K, 4, 4)
-        pose = local[:, :, 0]
-        for k in range(1, MAX_CHAIN):
-            pose = pose @ local[:, :, k]
-        pose = pose @ self.mount
+        pose = chain_poses(qpos, self.a, self.b, self.c, self.qidx, self.mount)
         return pose[..., :3, :3], pose[..., :3, 3]
 
     def pose_features(self, rot: torch.Tensor, trans: torch.Tensor) -> torch.Tensor:

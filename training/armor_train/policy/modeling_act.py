@@ -415,11 +415,19 @@ class ACTObjective(nn.Module):
     KL (what the latent carries), ``beta`` the weight passed in (annealing; default the
     config's ``kl_weight``)."""
 
-    def __init__(self, policy: ACTPolicy):
+    def __init__(self, policy: ACTPolicy, robot=None):
         super().__init__()
         self.policy = policy
+        self.spheres = None  # the v2 clearance term needs the robot's sphere model (validation's loss goes without)
+        if policy.cfg.collision_weight > 0 and robot is not None:
+            from .collision import SphereModel
 
-    def forward(self, qpos, goal, depth, valid, actions, beta: float | None = None) -> dict[str, torch.Tensor]:
+            self.spheres = SphereModel(robot)
+
+    def forward(self, qpos, goal, depth, valid, actions, beta: float | None = None, obstacles=None,
+                collision_scale: float = 1.0) -> dict[str, torch.Tensor]:
+        """The loss terms. ``obstacles``: the rows' ``obs_*`` tensors (policy/collision.py), needed by
+        the v2 clearance term; ``collision_scale`` its warm-up factor (0-1)."""
         p = self.policy
         mu, logvar = p.encode_behaviour(qpos, actions)
         z = mu + torch.exp(0.5 * logvar) * torch.randn_like(mu)
@@ -427,13 +435,28 @@ class ACTObjective(nn.Module):
             drop = torch.rand(z.shape[0], 1, device=z.device) < p.cfg.latent_dropout
             z = torch.where(drop, torch.randn_like(z), z)  # a prior sample: nothing about this chunk
         pred = p.predict_normalised(qpos, goal, depth, valid, z)
-        l1 = (pred.float() - p.normalise_actions(actions, qpos)).abs().mean()
+        target = p.normalise_actions(actions, qpos)
+        l1 = (pred.float() - target).abs().mean()
         per_dim = kl_per_dim(mu.float(), logvar.float())
         kl = per_dim.sum()
         fb = p.cfg.kl_free_bits
         kl_term = per_dim.clamp_min(fb).sum() if fb > 0 else kl
         beta = p.cfg.kl_weight if beta is None else beta
-        return {"loss": l1 + beta * kl_term, "l1": l1, "kl": kl}
+        out = {"loss": l1 + beta * kl_term, "l1": l1, "kl": kl}
+        if self.spheres is not None and obstacles is not None:
+            from .collision import clearance_hinge, hold_endpoint
+
+            # the chunk the runtime sends first (z = 0), tied to imitation by its own L1 ...
+            pred0 = p.predict_normalised(qpos, goal, depth, valid, torch.zeros_like(z))
+            l1_zero = (pred0.float() - target).abs().mean()
+            # ... and its path with the endpoint held at the expert's: the clearance term can bend the
+            # path but gains nothing by stopping short (a term on the raw chunk made the policy stand still)
+            shaped = hold_endpoint(p.denormalise_actions(pred0, qpos).float(), actions[:, -1].float())
+            hinge = clearance_hinge(self.spheres, shaped, obstacles, p.cfg.collision_margin_m)
+            out["loss"] = (out["loss"] + p.cfg.zero_latent_weight * l1_zero
+                           + collision_scale * p.cfg.collision_weight * hinge)
+            out.update(l1_zero=l1_zero, collision=hinge)
+        return out
 
 
 def count_parameters(module: nn.Module) -> int:

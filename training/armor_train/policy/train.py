@@ -46,8 +46,11 @@ CHECKPOINT_FORMAT = "armor-policy-checkpoint/2"
 #: Formats export and measure still read (weights and config are the same; /1 cannot resume).
 READABLE_FORMATS = ("armor-policy-checkpoint/1", CHECKPOINT_FORMAT)
 LOG_FIELDS = ("epoch", "step", "seconds", "samples_per_s", "lr", "kl_beta", "train_loss", "train_l1", "train_kl",
-              "val_loss", "val_l1", "val_kl", "val_l1_prior", "val_l1_blind", "blind_gap", "blind_shift_cm",
-              "diversity_cm", "diversity_multimodal_cm", "best_of_n_l1")
+              "train_l1_zero", "train_collision", "val_loss", "val_l1", "val_kl", "val_l1_prior", "val_l1_blind",
+              "blind_gap", "blind_shift_cm", "diversity_cm", "diversity_multimodal_cm", "best_of_n_l1",
+              "val_collide", "val_admitted", "val_progress", "val_admitted_progressing", "straight_collide",
+              "straight_admitted", "blind_admitted")
+TERMS = ("loss", "l1", "kl", "l1_zero", "collision")  # the objective's terms averaged per logging window
 
 
 class Stopped(Exception):
@@ -77,6 +80,11 @@ class TrainOptions:
     device: str = "auto"
     amp: bool = True
     resume: bool = False
+    #: warm start: the weights and normalisation of this training checkpoint (a shipped one, or
+    #: another run's), trained on on this run's data; its history continues in the new checkpoints
+    init: str | None = None
+    #: validation avoidance rows the v2 gate figures use (0: none)
+    gate_rows: int = 128
     pretrained_backbone: str | None = None
     constellation: str | None = None
     progress: bool = True
@@ -257,6 +265,37 @@ def _write_row(log_path: Path, row: dict) -> None:
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items() if k in LOG_FIELDS})
 
 
+def run_record(opts: TrainOptions, steps: int, rows_seen: int, seconds: float, data: dict, last: dict) -> dict:
+    """One run of a model's training history (the model card accumulates them): what it saw and cost."""
+    import platform
+
+    threads = torch.get_num_threads()
+    return {"data": opts.data, "rows": data.get("samples", {}), "generator_version": data.get("generator_version"),
+            "init": opts.init, "resumed": opts.resume, "steps": int(steps), "rows_seen": int(rows_seen),
+            "seconds": round(float(seconds), 1), "threads": threads,
+            "cpu_minutes": round(float(seconds) * threads / 60, 1),
+            "machine": platform.processor() or platform.machine(), "last": last}
+
+
+def gate_figures(policy: ACTPolicy, val_ds: PolicyDataset, robot, opts: TrainOptions, ctx: dict) -> dict:
+    """The v2 gate figures (policy/gates.py) as log columns; ``ctx`` keeps the simulator and admitter."""
+    from .gates import gate_measures
+
+    if "sim" not in ctx:
+        from ..admission import Admitter, rig_constellation
+        from ..sim.simulator import Simulator
+
+        ctx["sim"] = Simulator(exo=False)
+        ctx["admitter"] = Admitter(robot, rig_constellation(robot, opts.sensor, tuple(val_ds.depth.shape[-2:])))
+    g = gate_measures(policy, val_ds, robot, opts.sensor, opts.gate_rows, ctx["sim"], ctx["admitter"])
+    if not g.get("rows"):
+        return {}
+    p, s, bl = g["policy"], g["straight"], g["blind"]
+    return {"val_collide": p["collide"], "val_admitted": p["admitted"], "val_progress": p["progress"],
+            "val_admitted_progressing": p["admitted_progressing"], "straight_collide": s["collide"],
+            "straight_admitted": s["admitted"], "blind_admitted": bl["admitted"]}
+
+
 def train(opts: TrainOptions) -> dict:
     """Run (or resume) one training; returns the final log row plus paths."""
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
@@ -291,8 +330,24 @@ def train(opts: TrainOptions) -> dict:
                              f"{constellation.path.name} hashes differently; the sensor-pose model needs the "
                              "constellation the data were generated with (--constellation)")
         policy.set_kinematics(robot, constellation)
-    stats = compute_stats(train_ds, cfg.predict_delta)
+    history: list = []
+    if opts.init:
+        if opts.resume:
+            raise InputError("--init and --resume: choose one (resume continues OUT/last.pt, init starts from another)")
+        init_policy, init_ck = load_checkpoint(opts.init)
+        if init_ck["config"] != cfg.to_dict():
+            raise InputError(f"{opts.init}: its policy config differs from this run's (--config/--set); a warm "
+                             "start needs the same network")
+        if init_ck.get("hash") != train_ds.attrs["hash"]:
+            raise InputError(f"{opts.init}: trained for robot+sensors {init_ck.get('hash')}, the data are for "
+                             f"{train_ds.attrs['hash']}")
+        stats = init_ck["stats"]  # the network's inputs and outputs keep the scale it learned
+        history = list(init_ck.get("history", []))
+    else:
+        stats = compute_stats(train_ds, cfg.predict_delta)
     policy.set_stats(stats)
+    if opts.init:
+        policy.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in init_ck["model"].items()})
     if opts.pretrained_backbone:
         load_pretrained_backbone(policy.backbone, torch.load(opts.pretrained_backbone, map_location="cpu"))
     policy.to(device)
@@ -310,11 +365,15 @@ def train(opts: TrainOptions) -> dict:
         start_epoch, start_batch = ck["epoch"], ck.get("batch", 0)
         step, best_val, elapsed0 = ck["step"], ck["best_val"], ck["seconds"]
         torch.set_rng_state(ck["rng"])
+        history = list(ck.get("history", []))[:-1]  # the resumed run's own record is rewritten as it goes
     elif not opts.resume and rank == 0:
         for stale in (log_path, out / "curves.png"):
             stale.unlink(missing_ok=True)
 
-    objective = ACTObjective(policy)
+    collision = cfg.collision_weight > 0
+    if collision:
+        train_ds.load_obstacles()
+    objective = ACTObjective(policy, robot if collision else None)
     if distributed:
         objective = torch.nn.parallel.DistributedDataParallel(
             objective, device_ids=[device.index] if device.type == "cuda" else None)
@@ -328,10 +387,11 @@ def train(opts: TrainOptions) -> dict:
         (out / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "options": dataclasses.asdict(opts),
                                                      "data": summary}, indent=2, default=str))
     measure_batch = val_ds[torch.arange(len(val_ds))]
+    gate_ctx: dict = {}
     t0 = time.perf_counter()
     deadline = None if opts.max_minutes is None else t0 + 60 * opts.max_minutes - elapsed0
     row: dict = {}
-    window = {"loss": 0.0, "l1": 0.0, "kl": 0.0, "seen": 0, "t": time.perf_counter()}
+    window = {**dict.fromkeys(TERMS, 0.0), "seen": 0, "t": time.perf_counter()}
 
     def checkpoint(epoch: int, batch_pos: int, n_batches: int, validate: bool) -> None:
         """Validate (optional), log, plot and save last.pt (and best.pt on a better z = 0 L1).
@@ -343,7 +403,11 @@ def train(opts: TrainOptions) -> dict:
         state = {**base, "model": policy.state_dict(), "optimizer": optimiser.state_dict(), "epoch": epoch,
                  "batch": batch_pos, "epochs_done": done, "step": step,
                  "seconds": round(elapsed0 + time.perf_counter() - t0, 1), "rng": torch.get_rng_state(),
-                 "best_val": best_val}
+                 "best_val": best_val,
+                 "history": history}
+        # this run's record (its step counter starts at 0, a warm start included): the model card's history
+        state["history"] = history + [run_record(opts, step, step * cfg.batch_size * world, state["seconds"],
+                                                 summary, row)]
         if validate:
             beta = kl_weight_at(cfg, step)
             # validation draws its own random numbers: training continues exactly as without it
@@ -351,11 +415,13 @@ def train(opts: TrainOptions) -> dict:
                 val = evaluate(policy, val_ds, device, beta)
                 m = measure(policy, measure_batch, robot, diversity_obs=opts.measure_obs,
                             scale=RUNTIME_LATENT_SCALE, seed=opts.seed)
+                gates = gate_figures(policy, val_ds, robot, opts, gate_ctx) if opts.gate_rows else {}
             seen = max(window["seen"], 1)
             row = {"epoch": done, "step": step, "seconds": state["seconds"],
                    "samples_per_s": round(window["seen"] / max(time.perf_counter() - window["t"], 1e-9), 1),
                    "lr": cfg.lr, "kl_beta": beta,
-                   **{f"train_{k}": float(window[k]) / seen for k in ("loss", "l1", "kl")},
+                   **{f"train_{k}": float(window[k]) / seen for k in TERMS if k in window},
+                   **gates,
                    **{f"val_{k}": v for k, v in val.items()}, "val_l1_blind": m["l1_blind"],
                    "blind_gap": m["blind_gap"], "blind_shift_cm": m["blind_shift_cm"],
                    "diversity_cm": m["diversity_cm"], "diversity_multimodal_cm": m["diversity_multimodal_cm"],
@@ -363,9 +429,13 @@ def train(opts: TrainOptions) -> dict:
             _write_row(log_path, row)
             with contextlib.suppress(ImportError):  # matplotlib is in the train extra; the CSV is the record
                 plot_log(log_path, out / "curves.png")
-            improved = val["l1_prior"] < best_val
-            best_val = min(best_val, val["l1_prior"])
+            # v2: best.pt by the share of validation chunks the runtime admits and that progress
+            # (lower is better, as for L1); v1 keeps the z = 0 L1
+            score = -gates["val_admitted_progressing"] if collision and gates else val["l1_prior"]
+            improved = score < best_val
+            best_val = min(best_val, score)
             state.update(best_val=best_val, last=row)
+            state["history"][-1]["last"] = row
             save_checkpoint(last_path, **state)
             if improved:
                 save_checkpoint(best_path, **state)
@@ -374,7 +444,7 @@ def train(opts: TrainOptions) -> dict:
                       f"val L1 z=0 {val['l1_prior']:.4f}, blind {m['l1_blind']:.4f} (gap {100 * m['blind_gap']:.0f} %, "
                       f"shift {m['blind_shift_cm']:.1f} cm), KL {val['kl']:.3f}, spread {m['diversity_cm']:.2f} cm | "
                       f"{row['samples_per_s']:.0f} samples/s", flush=True)
-            window.update(loss=0.0, l1=0.0, kl=0.0, seen=0, t=time.perf_counter())
+            window.update(**dict.fromkeys(TERMS, 0.0), seen=0, t=time.perf_counter())
         else:
             state["last"] = row
             save_checkpoint(last_path, **state)
@@ -393,8 +463,11 @@ def train(opts: TrainOptions) -> dict:
                     idx = perm[pos * per_rank * world:(pos + 1) * per_rank * world][rank::world]
                     b = _to(train_ds[idx], device)
                     beta = kl_weight_at(cfg, step)
+                    obstacles = {k[4:]: v for k, v in b.items() if k.startswith("obs_")} if collision else None
+                    ramp = min(1.0, (step + 1) / cfg.collision_warmup_steps) if cfg.collision_warmup_steps else 1.0
                     with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
-                        terms = objective(b["qpos"], b["goal"], b["depth"], b["valid"], b["actions"], beta=beta)
+                        terms = objective(b["qpos"], b["goal"], b["depth"], b["valid"], b["actions"], beta=beta,
+                                          obstacles=obstacles, collision_scale=ramp)
                     optimiser.zero_grad(set_to_none=True)
                     terms["loss"].backward()
                     if cfg.grad_clip > 0:
@@ -404,8 +477,9 @@ def train(opts: TrainOptions) -> dict:
                     pos += 1
                     m = b["qpos"].shape[0]
                     window["seen"] += m
-                    for k in ("loss", "l1", "kl"):
-                        window[k] += float(terms[k].detach()) * m
+                    for k in TERMS:
+                        if k in terms:
+                            window[k] += float(terms[k].detach()) * m
                     if opts.max_steps is not None and step >= opts.max_steps:
                         stop_reason = "max_steps"
                     elif deadline and time.perf_counter() > deadline:

@@ -1,0 +1,132 @@
+"""ARMOR-Policy v2's objective (issue #28): the clearance rule in torch matches the numpy rule and the
+true primitives, its term can bend a path but not stop it short, and a warm start continues training."""
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+from policy_fixtures import write_dataset
+
+from armor_runtime.core.errors import InputError
+from armor_runtime.robot import clearance
+from armor_runtime.robot.model import RobotModel
+from armor_train.cli import main
+from armor_train.policy.collision import (
+    SphereModel,
+    clearance_hinge,
+    hold_endpoint,
+    obstacle_tensors,
+    primitive_sdf,
+    sphere_sdf,
+)
+from armor_train.policy.configuration_act import ACTConfig
+from armor_train.policy.train import load_checkpoint
+from armor_train.sim.experts import CLEARANCE_MIN_M
+from armor_train.sim.scene import Obstacle, Scene
+
+ARGS = ["--config", "tiny", "--quiet", "--set", "n_sensors=4"]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return RobotModel.load()
+
+
+def _scene(rng) -> Scene:
+    obs = []
+    for kind, n in (("box", 3), ("sphere", 1), ("cylinder", 2), ("capsule", 2)):
+        q = rng.standard_normal(4)
+        q /= np.linalg.norm(q)
+        obs.append(Obstacle(kind, tuple(rng.uniform(-0.3, 0.3, 3)), tuple(q), tuple(rng.uniform(0.03, 0.3, n))))
+    return Scene(tuple(obs)).canonical()
+
+
+def test_primitive_sdf_is_the_scenes_exact_sdf():
+    rng = np.random.default_rng(0)
+    scenes = [_scene(rng) for _ in range(5)]
+    obs = obstacle_tensors([s.to_json() for s in scenes])
+    pts = rng.uniform(-0.6, 0.6, (5, 300, 3))
+    d = primitive_sdf(torch.as_tensor(pts, dtype=torch.float32), obs).double().numpy()
+    for i, sc in enumerate(scenes):
+        for o, ob in enumerate(sc.obstacles):
+            np.testing.assert_allclose(d[i, :, o], ob.signed_distance(pts[i]), atol=1e-5)
+        assert np.all(d[i, :, len(sc.obstacles):] > 5)  # padding slots are far away
+
+
+def test_sphere_model_and_its_sdf_follow_the_numpy_rule(robot):
+    rng = np.random.default_rng(1)
+    q = np.clip(rng.normal(0, 0.6, (2, 6, 14)), robot.lower, robot.upper)
+    model = SphereModel(robot)
+    moving = robot.moving_links()[robot.spheres.link]
+    np.testing.assert_allclose(model(torch.as_tensor(q, dtype=torch.float32)).double().numpy(),
+                               robot.sphere_centers(q)[:, :, moving], atol=1e-5)
+    scenes = [_scene(rng), _scene(rng)]
+    d = sphere_sdf(model, torch.as_tensor(q, dtype=torch.float32), obstacle_tensors([s.to_json() for s in scenes]))
+    for i, sc in enumerate(scenes):  # the rule over the moving spheres, pose by pose
+        centres = robot.sphere_centers(q[i])[:, moving]
+        ref = (np.min([o.signed_distance(centres) for o in sc.obstacles], 0) - robot.spheres.radius[moving]).min(-1)
+        np.testing.assert_allclose(d[i].double().numpy(), ref, atol=1e-5)
+
+
+def test_the_term_bends_the_path_and_cannot_stop_it_short(robot):
+    """A sphere across the straight line's middle: the hinge is positive, its gradient moves the middle
+    poses and not the chunk's endpoint (held at the expert's, which is clear), and a clear path costs 0."""
+    model = SphereModel(robot)
+    q_start = np.zeros(14)
+    goal = np.zeros(14)
+    goal[[0, 3]] = (-1.0, -1.2)  # the left arm swings forward and bends
+    k = 15
+    line = q_start + (np.arange(1, k + 1) / k)[:, None] * (goal - q_start)
+    mid = robot.hand_positions(line[k // 2])[0]
+    scene = Scene((Obstacle("sphere", tuple(mid), (1, 0, 0, 0), (0.03,)),)).canonical()
+    obs = obstacle_tensors([scene.to_json()])
+    raw = torch.tensor(line[None], dtype=torch.float32, requires_grad=True)
+    end = torch.tensor(goal[None], dtype=torch.float32)
+    hinge = clearance_hinge(model, hold_endpoint(raw, end), obs, CLEARANCE_MIN_M)
+    assert hinge > 0
+    hinge.backward()
+    g = raw.grad[0].norm(dim=-1)
+    assert g[k // 2] > 0 and g[-1] == 0
+    far = Scene((Obstacle("sphere", (2.0, 2.0, 2.0), (1, 0, 0, 0), (0.05,)),)).canonical()
+    assert clearance_hinge(model, torch.tensor(line[None], dtype=torch.float32),
+                           obstacle_tensors([far.to_json()]), CLEARANCE_MIN_M) == 0
+
+
+def test_the_loss_margin_is_the_generators():
+    assert ACTConfig().collision_margin_m == pytest.approx(CLEARANCE_MIN_M)
+    assert CLEARANCE_MIN_M > clearance.MARGIN_M
+    with pytest.raises(InputError):
+        ACTConfig(collision_weight=-1.0)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    d = tmp_path_factory.mktemp("v2") / "data"
+    write_dataset(d, 200, kind="reach")
+    return d
+
+
+def _rows(path):
+    return list(csv.DictReader((path / "log.csv").open()))
+
+
+def test_a_warm_start_continues_with_the_loss_it_stopped_at(data, tmp_path):
+    """``--init`` takes a checkpoint's weights and normalisation: its first training window's loss is
+    near where the first run ended, far below a fresh run's first window; the history has both runs."""
+    first, warm, fresh = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    common = ["--val-every", "10", "--epochs", "100", *ARGS]
+    assert main(["train", str(data), "--out", str(first), "--max-steps", "300", *common]) == 0
+    assert main(["train", str(data), "--out", str(warm), "--max-steps", "10", "--init", str(first / "last.pt"),
+                 *common]) == 0
+    assert main(["train", str(data), "--out", str(fresh), "--max-steps", "10", *common]) == 0
+    end = float(_rows(first)[-1]["train_l1"])
+    w, f = float(_rows(warm)[0]["train_l1"]), float(_rows(fresh)[0]["train_l1"])
+    assert abs(w - end) <= 0.35 * end + 0.02, (w, end)
+    assert w < 0.75 * f, (w, f)
+    hist = load_checkpoint(warm / "last.pt")[1]["history"]
+    assert [h["steps"] for h in hist] == [300, 10] and hist[1]["init"] == str(first / "last.pt")
+    assert all(h["rows_seen"] == h["steps"] * 16 for h in hist)
+    # a warm start needs the same network
+    assert main(["train", str(data), "--out", str(tmp_path / "d"), "--max-steps", "2", "--init",
+                 str(first / "last.pt"), *ARGS, "--set", "dim_model=64"]) == 2

@@ -1,0 +1,113 @@
+"""The v2 policy's gates (issue #28): does the chunk the runtime sends first go round what it sees?
+
+Measured on validation avoidance rows (held-out seeds), for the policy's z = 0 chunk, the policy
+blinded, and the straight joint-space line (the baseline that exposes a policy which is the line
+plus noise):
+
+- ``collide``: the chunk, followed from the start pose (4 poses per step, as the evaluation scores
+  sequences), touches an obstacle in MuJoCo (the URDF geometry: ground truth);
+- ``admitted``: the runtime's own perception and ranker, on the row's stored images, would execute
+  it (``armor_train.admission``: the clearance rule with the runtime's 2 cm margin);
+- ``progress``: how much of the way to the goal the chunk goes, ``1 - |q_k - goal| / |q_0 - goal|``
+  (joint space; an avoidance expert ends at the goal, so its progress is 1);
+- ``admitted_progressing``: admitted and progress >= :data:`PROGRESS_OK`, the criterion
+  ``best.pt`` is chosen by when the v2 objective is on (L1 alone picked early steps that ignore
+  obstacles).
+
+The blind gap (how much worse the policy imitates with its images invalid) comes from
+``measure.blind_ablation``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from armor_runtime.robot.model import RobotModel
+
+from ..strategies import AVOIDANCE
+from .data import PolicyDataset
+from .modeling_act import ACTPolicy
+
+PROGRESS_OK = 0.8  # gate A's median progress, per row here
+
+#: Gate A (<= 5 000 rows, <= 30 CPU-minutes) and gate B (the shipped models), issue #28.
+GATES = {
+    "A": {"collide_max": 0.30, "admitted_min": 0.50, "progress_min": 0.80, "blind_gap_min": 0.25},
+    "B": {"collide_max": 0.15, "admitted_min": 0.70, "progress_min": 0.80, "blind_gap_min": 0.30},
+}
+
+
+def avoidance_positions(ds: PolicyDataset, limit: int) -> np.ndarray:
+    """The first ``limit`` avoidance rows of ``ds`` (positions in the split)."""
+    return np.flatnonzero(ds.strategy.numpy() == AVOIDANCE)[:limit]
+
+
+def straight(qpos: np.ndarray, goal: np.ndarray, k: int) -> np.ndarray:
+    s = (np.arange(1, k + 1) / k)[None, :, None]
+    return qpos[:, None] + s * (goal - qpos)[:, None]
+
+
+def progress(qpos: np.ndarray, goal: np.ndarray, chunks: np.ndarray) -> np.ndarray:
+    """``1 - |q_k - goal| / |q_0 - goal|`` per row (1 for a row already at its goal)."""
+    start = np.linalg.norm(goal - qpos, axis=-1)
+    end = np.linalg.norm(goal - chunks[:, -1], axis=-1)
+    return np.where(start > 1e-6, 1.0 - end / np.maximum(start, 1e-6), 1.0)
+
+
+def _collide(sim, scene_json: list[str], qpos: np.ndarray, chunks: np.ndarray) -> np.ndarray:
+    from ..evaluation.metrics import densify
+    from ..sim.scene import Scene
+
+    out = np.zeros(len(qpos), bool)
+    for i, text in enumerate(scene_json):
+        sim.set_scene(Scene.from_json(text))
+        d = sim.obstacle_distances(densify(qpos[i], chunks[i], 4), 0.05)
+        out[i] = d.size > 0 and d.min() < 0
+    return out
+
+
+@torch.no_grad()
+def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: str = "tof", limit: int = 128,
+                  sim=None, admitter=None) -> dict:
+    """The gate figures on up to ``limit`` avoidance rows of ``ds`` for the policy (z = 0), the policy
+    blinded and the straight line. ``sim``, ``admitter``: reuse across calls (built once if None)."""
+    from ..admission import Admitter, rig_constellation
+    from ..sim.simulator import Simulator
+
+    pos = avoidance_positions(ds, limit)
+    if not len(pos):
+        return {"rows": 0}
+    was = policy.training
+    policy.eval()
+    b = ds[torch.as_tensor(pos)]
+    dev = next(policy.parameters()).device
+    z = torch.zeros(len(pos), policy.cfg.latent_dim, device=dev)
+    args = [b[k].to(dev) for k in ("qpos", "goal", "depth", "valid")]
+    seen = policy(*args, z).double().cpu().numpy()
+    blind = policy(args[0], args[1], torch.zeros_like(args[2]), torch.zeros_like(args[3]), z).double().cpu().numpy()
+    policy.train(was)
+    qpos, goal = b["qpos"].double().numpy(), b["goal"].double().numpy()
+    line = straight(qpos, goal, seen.shape[1])
+    sim = sim or Simulator(exo=False)
+    if admitter is None:
+        admitter = Admitter(robot, rig_constellation(robot, rig, tuple(ds.depth.shape[-2:])))
+    scenes = ds.scenes(pos)
+    depth, valid = b["depth"].numpy(), b["valid"].numpy() > 0.5
+    out = {"rows": int(len(pos))}
+    for name, chunks in (("policy", seen), ("blind", blind), ("straight", line)):
+        adm = admitter.rows(qpos, goal, chunks, depth, valid, scenes)
+        prog = progress(qpos, goal, chunks)
+        out[name] = {"collide": float(_collide(sim, scenes, qpos, chunks).mean()),
+                     "admitted": float(adm.expert.mean()), "progress": float(np.median(prog)),
+                     "admitted_progressing": float((adm.expert & (prog >= PROGRESS_OK)).mean())}
+    return out
+
+
+def gate_verdict(figures: dict, blind_gap: float, gate: str) -> dict:
+    """Each criterion of ``gate`` met or not, with the measured value: ``{name: (value, target, ok)}``."""
+    g, p = GATES[gate], figures["policy"]
+    return {"collide": (p["collide"], g["collide_max"], p["collide"] <= g["collide_max"]),
+            "admitted": (p["admitted"], g["admitted_min"], p["admitted"] >= g["admitted_min"]),
+            "progress": (p["progress"], g["progress_min"], p["progress"] >= g["progress_min"]),
+            "blind_gap": (blind_gap, g["blind_gap_min"], blind_gap >= g["blind_gap_min"])}
