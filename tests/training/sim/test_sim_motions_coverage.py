@@ -76,6 +76,17 @@ def test_coverage_report_and_cli(tmp_path, sim):
     assert cli_main(["coverage", "--shell", "0.3,0.1"]) == 2
 
 
+def test_coverage_writes_only_where_it_was_pointed(tmp_path, monkeypatch):
+    """Without --limb-png the limb picture goes beside --png, never into ./build of the working folder."""
+    work, out = tmp_path / "work", tmp_path / "out"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert cli_main(["coverage", "--poses", "1", "--points", "10", "--limb-motions", "1",
+                     "--png", str(out / "c.png")]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["c.png", "c_limbs.png"]
+    assert list(work.iterdir()) == []
+
+
 def test_motions_curve_and_change_speed(gen, robot):
     """Generator v4: inside one-second windows the joint path leaves its straight chord (via-poses
     and a spline, not straight segments) and the speed varies within the window."""

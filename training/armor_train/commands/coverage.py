@@ -25,8 +25,9 @@ def register(sub) -> None:
     p.add_argument("--limb-motions", type=int, default=100,
                    help="data-generator motions (4 s each, every 15 Hz frame) for the hand/elbow-in-frustum "
                         "figure of the exocentric rig (default 100)")
-    p.add_argument("--limb-png", default="build/coverage_limbs.png",
-                   help="picture of the hand/elbow positions in and out of the cameras' frustums")
+    p.add_argument("--limb-png", default=None,
+                   help="picture of the hand/elbow positions in and out of the cameras' frustums (default: "
+                        "beside --png, named NAME_limbs.png)")
     p.set_defaults(func=main)
 
 
@@ -46,6 +47,8 @@ def main(args) -> int:
         raise InputError(f"--shell {args.shell!r}: need 0 < near < far")
     if args.poses < 1 or args.points < 1 or args.limb_motions < 1:
         raise InputError("--poses, --points and --limb-motions must be positive")
+    # every output goes where the user pointed: the limb picture follows --png unless named itself
+    limb_png = Path(args.limb_png) if args.limb_png else Path(args.png).with_name(Path(args.png).stem + "_limbs.png")
     from ..sim.simulator import Simulator
 
     sim = Simulator(exo=True)
@@ -60,11 +63,11 @@ def main(args) -> int:
     print(f"d435x4 frustum: hands {100 * limbs['hand']:5.1f} %, elbows {100 * limbs['elbow']:5.1f} %, "
           f"together {100 * limbs['total']:5.1f} % of {limbs['poses']} data-generator poses "
           f"(per camera {', '.join(f'{100 * v:.0f} %' for v in limbs['per_camera'])})")
-    with naming(args.png):
-        plot_coverage(report, Path(args.png))
-    with naming(args.limb_png):
-        plot_limb_coverage(limbs, Path(args.limb_png))
-    print(f"pictures: {args.png}, {args.limb_png}")
+    for path, plot, what in ((Path(args.png), plot_coverage, report), (limb_png, plot_limb_coverage, limbs)):
+        with naming(path):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            plot(what, path)
+    print(f"pictures: {args.png}, {limb_png}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         with naming(args.json):
