@@ -140,3 +140,14 @@ def test_sensor_order_bodies_decode_like_the_uld(zones, seed):
     body = protocol.RANGE_HEAD.pack(zones, protocol.RANGE_SENSOR_ORDER) + raw
     (pkt,) = protocol.StreamDecoder().feed(protocol.encode(protocol.RANGE, 1, 2, 3, 4, body))
     assert np.array_equal(pkt.distance_mm, d) and np.array_equal(pkt.status, s)
+
+
+def test_any_bytes_like_chunk_decodes_as_bytes_do():
+    """A reader may hand the decoder a memoryview or bytearray of its buffer (feed raised
+    AttributeError on a memoryview: it has no .find)."""
+    stream = b"".join(_frames(5, 1))
+    want = [_key(p) for p in protocol.StreamDecoder().feed(stream)]
+    for kind in (memoryview, bytearray):
+        dec = protocol.StreamDecoder()
+        got = dec.feed(kind(stream[:100])) + dec.feed(kind(stream[100:]))
+        assert [_key(p) for p in got] == want and dec.stats.bytes == len(stream)

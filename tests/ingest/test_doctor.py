@@ -62,3 +62,19 @@ def test_armor_doctor_once_exits_by_health(tiny, tmp_path, capsys):
     finally:
         a.close()
         b.close()
+
+
+
+def test_network_ports_are_shown_whole(tof40):
+    """Two boards on one network host differ in their port and others in their host: the table's
+    old cut to the last 22 characters turned socket://192.168.10.77:5001 into ...168.10.77:5001."""
+    asm = Assembler(tof40)
+    far = "socket://armor-bench-router.lan:5001"
+    asm.feed(NS, far, protocol.encode_hello(3, 0, 0, bytes(8), firmware=(1, 2, 3)))
+    down = "rfc2217://192.168.10.77:4002"
+    table = DoctorView().render(asm, 1.0, {down: ReaderStats(failures=1, last_error="refused")})
+    assert re.search(rf"^ +3 {re.escape(far)} ", table, re.M)
+    assert re.search(rf"^ +\? {re.escape(down)} +cannot open: refused", table, re.M)
+    by_id = "/dev/serial/by-id/usb-Espressif_USB_JTAG_serial_debug_unit_34:85:18:7A:1B:2C-if00"
+    asm.feed(NS, by_id, protocol.encode_hello(4, 0, 0, bytes(8), firmware=(1, 2, 3)))
+    assert by_id[-22:] in DoctorView().render(asm, 1.0) and by_id not in DoctorView().render(asm, 1.0)

@@ -24,6 +24,16 @@ class _Sample:
     sensor_frames: np.ndarray
 
 
+PORT_WIDTH = 22
+
+
+def port_label(port: str, width: int = PORT_WIDTH) -> str:
+    """A port as the table shows it. A device path keeps its last ``width`` characters (the
+    distinguishing tail of /dev/serial/by-id/...); a client URL (socket://HOST:PORT, rfc2217://)
+    is shown whole, since its scheme and host are what tell two network boards apart."""
+    return port if "://" in port else port[-width:]
+
+
 class DoctorView:
     """Keeps the previous counter sample; :meth:`render` returns the table as one string."""
 
@@ -43,10 +53,13 @@ class DoctorView:
         def rate(now, before):
             return (now - before) / dt if dt else float("nan")
 
+        labels = [port_label(p) for p in [*(q.port for q in ports), *readers]]
+        w = max([PORT_WIDTH, *map(len, labels)])
+
         lines = [f"armor doctor  constellation {asm.constellation.name}  {len(asm.constellation)} sensors, "
                  f"boards {asm.boards}",
                  "",
-                 f"{'board':>5} {'port':22s} {'uid':16s} {'fw':8s} {'link':5s} {'kB/s':>6} {'fr/s':>6} "
+                 f"{'board':>5} {'port':{w}s} {'uid':16s} {'fw':8s} {'link':5s} {'kB/s':>6} {'fr/s':>6} "
                  f"{'crc':>4} {'bad':>4} {'resync':>6} {'gap':>4} {'dup':>4} {'ooo':>4} {'late':>4} {'drop':>4} "
                  f"{'up s':>6} {'loop us':>11} {'free kB':>7}"]
         for p in ports:
@@ -59,14 +72,14 @@ class DoctorView:
             fps = rate(st.frames, prev.port_frames.get(p.port, 0)) if prev else float("nan")
             board = "?" if p.board is None else str(p.board)
             lines.append(
-                f"{board:>5} {p.port[-22:]:22s} {p.uid or '-':16s} {fw:8s} {link:5s} {kbs:6.1f} {fps:6.1f} "
+                f"{board:>5} {port_label(p.port):{w}s} {p.uid or '-':16s} {fw:8s} {link:5s} {kbs:6.1f} {fps:6.1f} "
                 f"{st.crc_errors:4d} {st.malformed:4d} {st.resyncs:6d} {c.seq_gaps:4d} {c.duplicates:4d} "
                 f"{c.out_of_order:4d} {c.late:4d} {rs.dropped_chunks if rs else 0:4d} "
                 + (f"{h.uptime_s:6d} {h.loop_us_avg:5d}/{h.loop_us_max:<5d} {h.free_mem // 1024:7d}" if h else
                    f"{'-':>6} {'-':>11} {'-':>7}"))
         for port, rs in sorted(readers.items()):
             if port not in asm.ports and rs.failures:
-                lines.append(f"{'?':>5} {port[-22:]:22s} cannot open: {rs.last_error[:90]}")
+                lines.append(f"{'?':>5} {port_label(port):{w}s} cannot open: {rs.last_error[:90]}")
         lines += ["", f"{'id':>3} {'board':>5} {'slot':>4} {'Hz':>5} {'age ms':>7} {'valid':>6} {'state':6s} "
                       f"{'i2c err':>7} {'reinit':>6}  stale"]
         snap = asm.snapshot(t)

@@ -285,7 +285,12 @@ class StreamDecoder:
         self._buf = bytearray()
         self._overflow = False
 
-    def feed(self, data: bytes) -> list[Packet]:
+    def feed(self, data: bytes | bytearray | memoryview) -> list[Packet]:
+        """Packets completed by ``data``. Any bytes-like object is taken (a reader's ``memoryview``
+        of its buffer, a ``bytearray``): the search for delimiters needs ``bytes``, so others are
+        copied once here rather than failing with an AttributeError deep inside."""
+        if not isinstance(data, bytes):
+            data = bytes(data)
         self.stats.bytes += len(data)
         out: list[Packet] = []
         start = 0
