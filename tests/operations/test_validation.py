@@ -29,6 +29,28 @@ def test_check_needs_the_configured_board_map(tmp_path, model_path):
                         "not found")
 
 
+@pytest.mark.parametrize("key,mode,words", [
+    ("00" * 32, 0o644, "readable by others (mode 644)"),
+    ("xy", 0o600, "key of 2 bytes, need at least 16"),
+])
+def test_check_refuses_the_key_file_a_live_start_refuses(tmp_path, model_path, key, mode, words):
+    """One validation path: `--check` passed a world-readable or 2-byte key that the start refused."""
+    keyfile = tmp_path / "armor.key"
+    keyfile.write_text(key)
+    keyfile.chmod(mode)
+    cfg = _config(tmp_path, model_path, f'[interface]\nauth_key_file = "{keyfile}"\n'
+                                        f'[loop]\nstatus_path = ""\n[ingest]\nwait_for_boards_s = 0.0\n')
+    check = assert_one_sentence(run_cli("armor", "run", "--check", "--config", cfg), 2, str(keyfile), words)
+    live = assert_one_sentence(run_cli("armor", "run", "--config", cfg, "--ticks", "1", "--log-level=ERROR"), 2)
+    assert check == live
+
+
+def test_record_refuses_a_serial_port_that_is_not_there(tmp_path):
+    proc = run_cli("armor", "record", tmp_path / "r.mcap", "--ports", "/dev/ttyNOPE", "--duration", "2")
+    assert_one_sentence(proc, 2, "--ports /dev/ttyNOPE: no such serial port")
+    assert not (tmp_path / "r.mcap").exists() and proc.stdout == ""
+
+
 def test_check_resolves_the_hosts(tmp_path, model_path):
     cfg = _config(tmp_path, model_path, '[interface]\ncontroller = "no-such-controller.invalid:47611"\n')
     assert_one_sentence(run_cli("armor", "run", "--check", "--config", cfg), 2, "no-such-controller.invalid",

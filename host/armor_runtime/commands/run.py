@@ -95,10 +95,12 @@ def _config(args) -> RuntimeConfig:
 
 def _check(cfg: RuntimeConfig, rt) -> int:
     """Everything a live start needs (armor_runtime.service.preflight), short of opening the ports."""
+    from armor_runtime.links.udp import link_settings
     from armor_runtime.sensors.constellation import mounting_problems
     from armor_runtime.service.preflight import check_endpoints, check_ingest
 
     warnings = check_endpoints(cfg) + check_ingest(cfg)
+    link_settings(cfg.interface)  # the live start's own check of [interface]: the key file's mode and length
     problems = mounting_problems(rt.perception.constellation, rt.robot)
     for w in warnings:
         print(f"armor: warning: {w}", file=sys.stderr)

@@ -391,11 +391,20 @@ class ControllerLink:
         self.sock.close()
 
 
+def link_settings(iface) -> dict:
+    """Everything ``[interface]`` asks of a live start short of binding the socket: both endpoints,
+    the key file read and judged (mode, length), the allowed senders resolved. The live start
+    (:func:`link_from_config`) and ``armor run --check`` both call this, so a file the start would
+    refuse is never passed by the check."""
+    key = load_key(iface.auth_key_file) if iface.auth_key_file else None
+    listen, controller = parse_endpoint(iface.listen), parse_endpoint(iface.controller)
+    allow = tuple(_resolve(h) for h in (iface.allow_from or (controller[0],)))
+    return {"listen": listen, "controller": controller, "allow": allow, "key": key,
+            "future_tolerance_s": iface.future_tolerance_s}
+
+
 def link_from_config(iface, history: JointHistory | None = None,
                      joint_names: tuple[str, ...] = ARM_JOINTS) -> ControllerLink:
     """The link as ``[interface]`` configures it (:class:`InterfaceConfig`)."""
-    key = load_key(iface.auth_key_file) if iface.auth_key_file else None
-    return ControllerLink(parse_endpoint(iface.listen), parse_endpoint(iface.controller), history,
-                          allow=tuple(iface.allow_from) or None, key=key,
-                          future_tolerance_s=iface.future_tolerance_s, joint_names=joint_names)
+    return ControllerLink(history=history, joint_names=joint_names, **link_settings(iface))
 
