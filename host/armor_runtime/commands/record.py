@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -26,7 +27,8 @@ def register(sub) -> None:
         description="Record the raw bytes of every board's port, with host receive times, to an MCAP "
                     "file that 'armor replay' and Foxglove open. Stops after --duration (exit 0) or on Ctrl-C / "
                     "SIGTERM (the file is finished, exit 130 / 143); a killed recorder leaves a file readable up "
-                    "to its last complete chunk. With no --ports and no board attached it fails at once.",
+                    "to its last complete chunk. A --ports device that is not there, or no --ports and no board "
+                    "attached, fails at once (exit 2) without creating the file.",
         epilog=example("armor record arms.mcap --duration 60"), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("output", help="new .mcap file (never overwritten)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
@@ -42,6 +44,10 @@ def cmd_record(args) -> int:
     robot, const = load_robot_and_constellation(args)
     config = assembler_config(args)
     ids = usb_ids(args)
+    missing = [p for p in args.ports if "://" not in p and not os.path.exists(p)]
+    if missing:  # before creating the file: a recording of no port is not a recording
+        raise InputError(f"--ports {missing[0]}: no such serial port; plug the board in or check the name "
+                         "(armor doctor lists the boards it finds)")
     if not args.ports and not list_board_ports(ids):  # before creating the file: nothing to record
         raise InputError("no board found: no serial port with USB id " + ", ".join(f"{v:04x}:{p:04x}" for v, p in ids)
                          + "; plug the boards in (armor doctor shows them), or name the ports with --ports")
