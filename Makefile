@@ -97,7 +97,7 @@ clean:
 # checkout's .venv. `make install-runtime` installs the runtime distribution (host/, armor-runtime:
 # no training code) into $(ARMOR_PREFIX)/venv (ARMOR_EXTRAS=record on a Jetson, with
 # VENV_FLAGS=--system-site-packages for NVIDIA's onnxruntime-gpu). ARMOR_PY (the python beside
-# ARMOR_BIN) renders the unit's network policy.
+# ARMOR_BIN; with DESTDIR the staged one when it is there) renders the unit's network policy.
 # JETSON=1 adds the GPU drop-in. With DESTDIR the files are only staged there (packaging, tests).
 ARMOR_PREFIX ?= /opt/armor
 ARMOR_BIN ?= $(ARMOR_PREFIX)/venv/bin/armor
@@ -106,6 +106,10 @@ ARMOR_EXTRAS ?= cpu,record
 VENV_FLAGS ?=
 DESTDIR ?=
 UNIT_DIR ?= /etc/systemd/system
+# The python that renders the network policy: the staged one when packaging (DESTDIR), as
+# install-service's executable check does for ARMOR_BIN, else ARMOR_PY itself. Both are checked before
+# anything is written, so a failure never leaves a half-written stage.
+NETPOLICY_PY = $(if $(and $(DESTDIR),$(wildcard $(DESTDIR)$(ARMOR_PY))),$(DESTDIR)$(ARMOR_PY),$(ARMOR_PY))
 install-runtime:
 	$(PY) -m venv $(VENV_FLAGS) $(DESTDIR)$(ARMOR_PREFIX)/venv
 	$(DESTDIR)$(ARMOR_PREFIX)/venv/bin/python -m pip install -q './host[$(ARMOR_EXTRAS)]'
@@ -117,12 +121,13 @@ install-service:
 	  *) echo "make install-service: ARMOR_BIN=$(ARMOR_BIN) must be an absolute path" >&2; exit 2;; \
 	esac
 	@test -x "$(DESTDIR)$(ARMOR_BIN)" || test -x "$(ARMOR_BIN)" || { echo "make install-service: $(ARMOR_BIN) is not an executable; run 'make install-runtime' first (or give ARMOR_BIN)" >&2; exit 2; }
+	@test -x "$(NETPOLICY_PY)" || { echo "make install-service: $(ARMOR_PY) (under DESTDIR or not) is not an executable; it renders the unit's network policy: run 'make install-runtime' first (or give ARMOR_PY)" >&2; exit 2; }
 	install -d $(DESTDIR)$(UNIT_DIR) $(DESTDIR)/etc/armor $(DESTDIR)/etc/udev/rules.d $(DESTDIR)/usr/lib/sysusers.d
 	sed 's|@ARMOR@|$(ARMOR_BIN)|g' deploy/armor.service.in > $(DESTDIR)$(UNIT_DIR)/armor.service
 	chmod 0644 $(DESTDIR)$(UNIT_DIR)/armor.service
 	test -e $(DESTDIR)/etc/armor/armor.toml || install -m 0644 deploy/armor.toml $(DESTDIR)/etc/armor/armor.toml
 	install -d $(DESTDIR)$(UNIT_DIR)/armor.service.d
-	$(ARMOR_PY) -m armor_runtime.service.netpolicy $(DESTDIR)/etc/armor/armor.toml > $(DESTDIR)$(UNIT_DIR)/armor.service.d/ip-address.conf
+	$(NETPOLICY_PY) -m armor_runtime.service.netpolicy $(DESTDIR)/etc/armor/armor.toml > $(DESTDIR)$(UNIT_DIR)/armor.service.d/ip-address.conf
 	if [ -n "$(JETSON)" ]; then install -D -m 0644 deploy/armor.service.d/jetson-gpu.conf \
 	  $(DESTDIR)$(UNIT_DIR)/armor.service.d/jetson-gpu.conf; fi
 	install -m 0644 deploy/70-armor.rules $(DESTDIR)/etc/udev/rules.d/70-armor.rules

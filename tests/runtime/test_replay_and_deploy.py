@@ -115,3 +115,36 @@ def test_udev_rules_match_the_boards_and_grant_the_service_group():
     assert 'SYMLINK+="armor/board-$attr{serial}"' in match
     sysusers = Path(ROOT, "deploy", "armor.sysusers").read_text()
     assert "u armor" in sysusers and "g armor" in sysusers
+
+
+def _staged_runtime(dest, python: bool):
+    """What `make install-runtime DESTDIR=dest` leaves: the venv's armor (and its python) under dest."""
+    bin_dir = dest / "opt/armor/venv/bin"
+    bin_dir.mkdir(parents=True)
+    (bin_dir / "armor").write_text("#!/bin/sh\n")
+    (bin_dir / "armor").chmod(0o755)
+    if python:  # the staged venv's python, standing in for one with armor-runtime installed
+        (bin_dir / "python").write_text(f'#!/bin/sh\nexec {sys.executable} "$@"\n')
+        (bin_dir / "python").chmod(0o755)
+
+
+def test_install_service_stages_with_destdir_alone(tmp_path):
+    """Packagers give DESTDIR and nothing else: the network policy is rendered by the staged python
+    (the step ran /opt/armor/venv/bin/python, which is not there, and left half a stage)."""
+    dest = tmp_path / "stage"
+    _staged_runtime(dest, python=True)
+    res = subprocess.run(["make", "-s", "install-service", f"DESTDIR={dest}"], cwd=ROOT, capture_output=True,
+                         text=True)
+    assert res.returncode == 0, res.stderr
+    assert "Controller on loopback" in (dest / "etc/systemd/system/armor.service.d/ip-address.conf").read_text()
+    assert "ExecStart=/opt/armor/venv/bin/armor" in (dest / "etc/systemd/system/armor.service").read_text()
+
+
+def test_install_service_without_a_python_stops_before_writing(tmp_path):
+    dest = tmp_path / "stage"
+    _staged_runtime(dest, python=False)
+    res = subprocess.run(["make", "-s", "install-service", f"DESTDIR={dest}"], cwd=ROOT, capture_output=True,
+                         text=True)
+    first = res.stderr.splitlines()[0]
+    assert res.returncode == 2 and "/opt/armor/venv/bin/python" in first and "install-runtime" in first, res.stderr
+    assert sorted(p.name for p in dest.iterdir()) == ["opt"]  # nothing half-written
