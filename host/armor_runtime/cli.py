@@ -13,7 +13,8 @@ the service ``armor run`` exits 0 then, as systemd expects), 141 the reader of a
 :func:`dispatch` is the one error boundary of both ``armor`` and ``armor-train``: bad input,
 OS errors (see :mod:`armor_runtime.core.errors`), a broken contract between two stages (a bug: exit 1),
 a closed pipe and the two stop signals all end here as one sentence and an exit code; ``--debug``
-adds the traceback.
+adds the traceback. Before the boundary is entered, while the command modules load,
+:func:`armor_runtime.core.startup.guard` answers the two signals the same way.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import traceback
 
 from armor_runtime import __version__
 from armor_runtime.commands import plugins as plugin_commands
+from armor_runtime.core import startup
 from armor_runtime.core.errors import (
     EXIT_FAILED,
     EXIT_INPUT,
@@ -166,9 +168,11 @@ def _signals_raise():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    mine = {sig for sig, default in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL))
-            if signal.getsignal(sig) is default}
-    previous = {sig: signal.getsignal(sig) for sig in mine}
+    defaults = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL}
+    mine = {sig for sig, default in defaults.items()
+            if signal.getsignal(sig) is default or startup.is_guard(signal.getsignal(sig))}
+    # what the signals go back to afterwards: the interpreter's defaults, not the start-up guard
+    previous = {sig: defaults[sig] for sig in mine}
 
     deferred: set[int] = set()  # signals that landed where they could not raise, not yet raised
     lock = threading.Lock()
@@ -234,6 +238,7 @@ def _unsafe_to_raise(frame) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
+    startup.guard("armor")  # before the command modules (numpy, onnxruntime) load: core/startup.py
     return dispatch(build_parser(plugins=plugin_commands.GROUP), argv)
 
 

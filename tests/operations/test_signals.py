@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 import tty
 
 import pytest
@@ -239,3 +240,43 @@ def test_a_signal_that_lands_in_a_finalizer_still_ends_the_command(sig, code, wo
     out, err = proc.communicate(timeout=60)
     assert "Exception ignored" not in err, err
     assert_one_sentence(Done(proc, out, err), code, f"delcli: {word}")
+
+
+def _loading(pid: int) -> bool:
+    """The command is importing its modules: numpy's extension is mapped (CLI boundary not yet entered)."""
+    try:
+        with open(f"/proc/{pid}/maps") as f:
+            return "_multiarray_umath" in f.read()
+    except OSError:
+        return False
+
+
+STARTING = [
+    (("armor", "robot", "show"), signal.SIGINT),
+    (("armor", "doctor", "--once", "--wait", "0", "--ports", "/dev/null"), signal.SIGINT),
+    (("armor", "run", "--check", "--config", "CONFIG"), signal.SIGINT),
+    (("armor", "replay", "RECORDING"), signal.SIGINT),
+    (("armor-train", "stats", "--help"), signal.SIGINT),
+    (("armor", "robot", "show"), signal.SIGTERM),
+]
+
+
+@pytest.mark.parametrize("argv,sig", STARTING, ids=[" ".join(a[:2]) + f"-{s.name}" for a, s in STARTING])
+def test_a_signal_while_the_command_is_starting(argv, sig, replay_config, small_recording):
+    """Ctrl-C in the first seconds, while the modules load, was a KeyboardInterrupt traceback and
+    death by SIGINT (SIGTERM: death by SIGTERM). The signal is sent once numpy is being loaded,
+    which is before the CLI's boundary on any machine however fast or loaded; a run that finished
+    before the signal landed proves nothing and is tried again."""
+    code, word = {signal.SIGINT: (130, "interrupted"), signal.SIGTERM: (143, "terminated")}[sig]
+    argv = [{"CONFIG": replay_config, "RECORDING": small_recording}.get(a, a) for a in argv]
+    for _ in range(5):
+        proc = popen_cli(*argv)
+        while proc.poll() is None and not _loading(proc.pid):
+            time.sleep(0.001)
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=120)
+        if proc.returncode == 0 and "Traceback" not in err:
+            continue  # finished before the signal arrived
+        assert_one_sentence(Done(proc, out, err), code, f"{argv[0]}: {word}")
+        return
+    pytest.fail("the command always finished before the signal; nothing was tested")

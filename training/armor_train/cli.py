@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 
 from armor_runtime import cli
+from armor_runtime.core import startup
 
 from . import __version__
 
@@ -31,6 +32,7 @@ def build_parser():
 
 
 def main(argv: list[str] | None = None) -> int:
+    startup.guard("armor-train")  # before torch, mujoco and the rest load (armor_runtime.core.startup)
     return cli.dispatch(build_parser(), argv)
 
 

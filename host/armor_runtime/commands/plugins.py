@@ -17,9 +17,12 @@ from __future__ import annotations
 
 import argparse
 import functools
-from importlib import metadata
+from typing import TYPE_CHECKING
 
 from armor_runtime.core.errors import InputError
+
+if TYPE_CHECKING:
+    from importlib import metadata
 
 GROUP = "armor.commands"
 NO_OPTIONS = "\x00"  # the option prefix of a placeholder's parser: a character nobody types
@@ -30,7 +33,13 @@ ELSEWHERE: dict[str, tuple[str, str]] = {
 
 
 def entry_points(group: str = GROUP) -> list[metadata.EntryPoint]:
-    """The installed entry points of ``group``, one per command name (the first found wins)."""
+    """The installed entry points of ``group``, one per command name (the first found wins).
+
+    ``importlib.metadata`` is imported here, not at the top: it costs more than the rest of
+    ``armor_runtime.cli`` together, and the CLI imports this module before its start-up signal
+    guard (:mod:`armor_runtime.core.startup`) is installed."""
+    from importlib import metadata
+
     seen: dict[str, metadata.EntryPoint] = {}
     for ep in metadata.entry_points(group=group):
         seen.setdefault(ep.name, ep)
