@@ -68,7 +68,13 @@ def _reason(text: str) -> str:
 
 def soak(seconds: float, speed: float = 10.0, seed: int = 0, reboot_every_s: float = 60.0,
          unplug_every_s: float = 6.0, garbage_every_s: float = 0.5, corrupt_every_s: float = 5.0,
-         progress: bool = False) -> dict:
+         progress: bool = False, reboots: int | None = None, min_frames: int = 0,
+         max_seconds: float | None = None) -> dict:
+    """Run for ``seconds``, then on until the counted events have happened: ``reboots`` reboots
+    made (no more are made after that) and each one detected, and ``min_frames`` frames sent, up to
+    ``max_seconds`` (default 8 x ``seconds``). A test asks for events, not for what a number of
+    wall-clock seconds yields: on a loaded machine the same seconds hold fewer of them."""
+    max_seconds = 8 * seconds if max_seconds is None else max_seconds
     rng = random.Random(seed)
     errors = _Errors()
     logging.getLogger().addHandler(errors)
@@ -130,7 +136,8 @@ def soak(seconds: float, speed: float = 10.0, seed: int = 0, reboot_every_s: flo
             if now >= next_corrupt:
                 rng.choice(boards).corrupt_next()
                 next_corrupt = now + corrupt_every_s
-            if now >= next_reboot and now - t0 < seconds - boot_s - 1.0:  # room to show itself
+            room = events["reboots"] < reboots if reboots is not None else now - t0 < seconds - boot_s - 1.0
+            if now >= next_reboot and room:  # room to show itself
                 b = boards[events["reboots"] % len(boards)]
                 b.reboot(boot_s=boot_s)
                 rebooted_at[id(b)] = now
@@ -147,11 +154,23 @@ def soak(seconds: float, speed: float = 10.0, seed: int = 0, reboot_every_s: flo
         if res.command.hold:
             holds[_reason(res.command.reason)] += 1
 
+    def counted() -> bool:  # every event asked for has happened (and every reboot has shown)
+        if reboots is not None:
+            with ing.lock:
+                detected = sum(p.counters.reboots for p in ing.assembler.ports.values())
+            if events["reboots"] < reboots or detected < events["reboots"]:
+                return False
+        return sum(b.frames_total for b in boards) >= min_frames
+
+    def finished() -> bool:
+        elapsed = time.monotonic() - t0
+        return elapsed >= max_seconds or (elapsed >= seconds and counted())
+
     ch = threading.Thread(target=chaos, name="soak-chaos", daemon=True)
     loop_error = ""
     ch.start()
     try:
-        loop.run(lambda: time.monotonic() - t0 >= seconds, after_tick)
+        loop.run(finished, after_tick)
     except Exception as e:  # noqa: BLE001 - counted: the soak's figure is zero of these
         loop_error = f"{type(e).__name__}: {e}"
     finally:
