@@ -120,7 +120,13 @@ def test_read_stl_binary_and_ascii(tmp_path):
 # -- the shipped geometry against Fourier's meshes (needs the [fourier] extra) -----------
 @pytest.fixture(scope="module")
 def fourier():
-    pytest.importorskip("fourier_robot_descriptions", reason="fourier-robot-descriptions not installed ([fourier])")
+    # A failure, not a skip: `make setup` installs the [fourier] extra (training's dev extra), and a
+    # skip here let a geometry regression pass CI unnoticed.
+    try:
+        import fourier_robot_descriptions  # noqa: F401
+    except ImportError:
+        pytest.fail("fourier-robot-descriptions is not installed: run 'make setup' (the dev extra pulls in "
+                    "armor-runtime[fourier]); the shipped geometry is checked against its meshes")
     from armor_runtime.robot.fourier_import import DEFAULT_BODY, DEFAULT_HAND, FourierModel, description_dir
 
     assets, _ = description_dir()
