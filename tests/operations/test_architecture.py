@@ -114,6 +114,119 @@ def test_the_runtime_does_not_import_training_code():
     assert users == [], users  # armor demo is armor-train's, found through the armor.commands entry points
 
 
+#: docs/architecture.md, "Folder map: training/armor_train", the "may import" column: per folder or
+#: top-level module, (the training modules, the runtime modules) it may import; a dotted name allows
+#: that module only (``planning.perception``), a plain one the whole package; None: everything.
+EVERYTHING_ABOVE = {"motions", "sim", "strategies", "dataset", "datagen", "stats", "coverage", "dataview", "machine",
+                    "policy", "baselines"}
+TRAINING_ALLOWED: dict[str, tuple[set[str] | None, set[str] | None]] = {
+    "motions": (set(), {"core", "robot"}),
+    "sim": ({"motions", "strategies"}, {"core", "robot", "sensors", "ingest"}),
+    "strategies": (set(), set()),
+    "dataset": ({"strategies"}, {"core", "robot"}),
+    "datagen": ({"sim", "motions", "dataset", "strategies"}, {"core", "robot", "sensors"}),
+    **dict.fromkeys(("stats", "coverage", "dataview"),
+                    ({"dataset", "sim", "motions", "strategies"},
+                     {"core", "robot", "sensors", "planning.perception", "view"})),
+    "machine": (set(), set()),
+    "policy": ({"dataset", "strategies", "sim", "machine", "evaluation.metrics"},
+               {"core", "robot", "sensors", "service.config"}),
+    "baselines": (set(), {"robot"}),
+    "evaluation": (EVERYTHING_ABOVE, {"core", "robot", "sensors", "planning", "service"}),
+    "demo": ({"sim"}, None),
+}
+TRAINING_TOP = ("cli", "commands", "__init__")  # the armor-train command may import everything
+
+
+def _modules_of(source: str, rel: Path) -> dict[str, set[str]]:
+    """Dotted module names a training file imports, under each package: ``{"armor_train":
+    {"sim.tof", ...}, "armor_runtime": {"core.errors", ...}}`` (relative imports resolved;
+    annotation-only imports left out, as in :func:`_imports_of`)."""
+    tree = ast.parse(source, str(rel))
+    skip = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If) and _is_type_checking(block.test)
+            for stmt in block.body for n in ast.walk(stmt)}
+    out: dict[str, set[str]] = {"armor_train": set(), "armor_runtime": set()}
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = list(rel.parent.parts)[: len(rel.parent.parts) - (node.level - 1)]
+                mod = ".".join(["armor_train", *base, *([node.module] if node.module else [])])
+            else:
+                mod = node.module or ""
+            names = [mod] if node.module else [f"{mod}.{a.name}" for a in node.names]
+            if node.module in ("armor_train", "armor_runtime"):  # from armor_runtime import cli
+                names = [f"{mod}.{a.name}" for a in node.names]
+        else:
+            continue
+        for name in names:
+            package, _, rest = name.partition(".")
+            if package in out and rest:
+                out[package].add(rest)
+    return out
+
+
+def _allowed(module: str, allowed: set[str] | None) -> bool:
+    return allowed is None or any(module == a or module.startswith(a + ".") or
+                                  ("." not in a and module.split(".")[0] == a) for a in allowed)
+
+
+def _training_crossings(rel: Path, source: str) -> list[str]:
+    stage = rel.parts[0] if len(rel.parts) > 1 else rel.stem
+    if stage in TRAINING_TOP:
+        return []
+    assert stage in TRAINING_ALLOWED, f"{rel}: {stage!r} has no row in TRAINING_ALLOWED"
+    mods = _modules_of(source, rel)
+    own, runtime = TRAINING_ALLOWED[stage]
+    out = [f"{rel} imports armor_train.{m}" for m in sorted(mods["armor_train"])
+           if m.split(".")[0] not in (stage, "__version__") and not _allowed(m, own)]
+    out += [f"{rel} imports armor_runtime.{m}" for m in sorted(mods["armor_runtime"])
+            if m != "__version__" and not _allowed(m, runtime)]
+    return out
+
+
+def test_training_modules_import_only_what_their_row_allows():
+    """The training folder map was documented but nothing checked it (issue #29)."""
+    crossings = []
+    for path in sorted(TRAINING.rglob("*.py")):
+        crossings += _training_crossings(path.relative_to(TRAINING), path.read_text())
+    assert not crossings, crossings
+
+
+def test_the_training_rule_check_finds_a_crossing():
+    source = ("from armor_runtime.service.loop import ControlLoop\nfrom ..datagen import run\n"
+              "def f():\n    from armor_runtime.planning import tick\n"
+              "from armor_runtime.service.config import PlannerConfig\nfrom ..evaluation.metrics import densify\n")
+    assert _training_crossings(Path("policy/probe.py"), source) == [
+        "policy/probe.py imports armor_train.datagen", "policy/probe.py imports armor_runtime.planning",
+        "policy/probe.py imports armor_runtime.service.loop"]
+    assert _training_crossings(Path("demo/probe.py"), source) == ["demo/probe.py imports armor_train.datagen",
+                                                                 "demo/probe.py imports armor_train.evaluation.metrics"]
+
+
+def test_the_training_rows_name_what_the_test_allows():
+    """The table in docs/architecture.md and TRAINING_ALLOWED say the same (each allowed name appears
+    in its row's last cell), so neither can change alone."""
+    table = ARCH.split("## Folder map: `training/armor_train`", 1)[1].split("\n## ", 1)[0]
+    cells = {}
+    for first, last in re.findall(r"^\| ([^|]+) \|[^|]+\| ([^|]+) \|$", table, flags=re.M):
+        for name in re.findall(r"`([^`]+)`", first):
+            cells[name.rstrip("/").removesuffix(".py")] = last
+    missing = []
+    for stage, (own, runtime) in TRAINING_ALLOWED.items():
+        cell = cells[stage]
+        names = set() if own is EVERYTHING_ABOVE else (own or set())
+        if own is EVERYTHING_ABOVE and "everything above" not in cell:
+            missing.append(f"{stage}: everything above")
+        if runtime is None and "the whole runtime" not in cell:
+            missing.append(f"{stage}: the whole runtime")
+        missing += [f"{stage}: {n}" for n in sorted(names | (runtime or set())) if f"`{n}`" not in cell]
+    assert not missing, missing
+
+
 def _rows() -> set[str]:
     """The names in the first column of every table row (a cell may name several: `a/`, `b.py`)."""
     firsts = re.findall(r"^\| ([^|]+) \|", ARCH, flags=re.M)
