@@ -373,3 +373,94 @@ def test_armor_run_refuses_an_unauthenticated_listen_beyond_loopback(tmp_path, c
     assert main(["run", "--config", str(conf), "--check"]) == 2
     err = capsys.readouterr().err
     assert "beyond loopback and no auth_key_file" in err and len(err.strip().splitlines()) == 1
+
+
+def test_refusals_are_counted_by_reason_and_logged_at_a_limited_rate(caplog):
+    """Refusals were counted but invisible: logged only for the first datagram of each sender.
+    Now the first refusal is logged at once and the rest summed up in a line per interval of the
+    link's clock (a fake one here, so the test counts lines per interval, not per second)."""
+    from armor_runtime.core.stagetiming import render_status
+    from armor_runtime.links.refusals import LOG_EVERY_S
+
+    clock = [100.0]
+    link = ControllerLink(LOCAL, ("127.0.0.1", 9), clock=lambda: clock[0])
+    try:
+        with caplog.at_level("WARNING", logger="armor.interface"):
+            for _ in range(20):
+                _send(link, b"{not json")
+            for _ in range(5):
+                _send(link, _state(1e6, 0.1))  # stamped far after the (fake) host clock
+            assert _wait(lambda: (link.poll(), link.bad)[1] == 25)
+            lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("refused")]
+            assert len(lines) == 1 and lines[0].startswith("refused 1 datagrams (malformed 1;")
+            clock[0] += LOG_EVERY_S
+            link.poll()  # nothing new arrives: the summary of the interval is still written
+        lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("refused")]
+        assert len(lines) == 2 and lines[1].startswith("refused 24 datagrams (malformed 19, future 5;"), lines
+        st = link.status()
+        assert st["mode"] == "plain" and st["received"] == 0
+        assert st["refused"]["malformed"] == 20 and st["refused"]["future"] == 5 and st["refused"]["total"] == 25
+        shown = render_status({"interface": st})
+        assert "refused 25 (malformed 20, future 5; last future: joint state stamped" in shown
+    finally:
+        link.close()
+
+
+def test_the_service_reports_refusals_and_its_simulated_robot_signs(tmp_path, model_path):
+    """`--sim-robot` with an auth_key_file held silently forever (the simulated controller did not
+    sign), and a controller with the wrong key saw only holds: status.json and the log now count
+    its refusals by reason."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import tty
+
+    from armor_runtime.core.stagetiming import read_status
+    from armor_runtime.links.udp import sign
+
+    keyfile = tmp_path / "armor.key"
+    keyfile.write_text(os.urandom(32).hex())
+    keyfile.chmod(0o600)
+    ports = []
+    for _ in range(2):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(LOCAL)
+            ports.append(s.getsockname()[1])
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    status = tmp_path / "status.json"
+    cfg = tmp_path / "armor.toml"
+    cfg.write_text(f'[planner]\nmodel = "{model_path}"\ncandidates = 2\n'
+                   f'[ingest]\nports = ["{os.ttyname(slave)}"]\nwait_for_boards_s = 0.0\n'
+                   f'[loop]\nstatus_path = "{status}"\n[interface]\nlisten = "127.0.0.1:{ports[0]}"\n'
+                   f'controller = "127.0.0.1:{ports[1]}"\nauth_key_file = "{keyfile}"\n')
+    proc = subprocess.Popen([sys.executable, "-m", "armor_runtime", "run", "--config", str(cfg), "--sim-robot"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+
+    def interface():
+        st = read_status(status) if proc.poll() is None else None
+        return (st or {}).get("interface")
+
+    try:
+        assert _wait(lambda: (interface() or {}).get("received", 0) > 0, timeout=120), proc.poll()
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for i in range(4):  # a controller with the wrong key
+            tx.sendto(sign(b"w" * 32, json.dumps({**_state(None, 0.1), "seq": time.time_ns() + i}).encode()),
+                      ("127.0.0.1", ports[0]))
+        tx.close()
+        assert _wait(lambda: (interface() or {}).get("refused", {}).get("auth") == 4, timeout=60), interface()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0, err
+        final = read_status(status)["interface"]
+        assert final["mode"] == "hmac" and final["received"] > 0 and final["refused"]["auth"] == 4
+        assert final["refused"]["total"] == 4  # the simulated robot's own datagrams were all accepted
+        assert "refused 1 datagrams (auth 1;" in err and "same auth_key_file" in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        os.close(master)
+        os.close(slave)

@@ -103,6 +103,12 @@ def render_status(status: dict) -> str:
             return f"{v * 1e3:8.2f}" if isinstance(v, (int, float)) else f"{'-':>8s}"
         lines.append(f"{name:9s} {h.get('n', 0):7d} {ms(h.get('p50_s'))} {ms(h.get('p90_s'))} "
                      f"{ms(h.get('p99_s'))} {ms(h.get('max_s'))}")
+    iface = status.get("interface")
+    if isinstance(iface, dict):  # a controller whose every datagram is refused shows up here
+        ref = iface.get("refused") or {}
+        counts = ", ".join(f"{k} {v}" for k, v in ref.items() if k not in ("total", "last") and v)
+        lines.append(f"interface  {iface.get('mode')} on {iface.get('listen')}  received {iface.get('received')}  "
+                     f"refused {ref.get('total', 0)}" + (f" ({counts}; last {ref.get('last')})" if counts else ""))
     return "\n".join(lines)
 
 

@@ -17,18 +17,20 @@ import time
 
 import numpy as np
 
-from armor_runtime.links.udp import MAX_DATAGRAM
+from armor_runtime.links.udp import MAX_DATAGRAM, sign, verify
 from armor_runtime.robot.model import ARM_JOINTS
 
 
 class SimRobot:
     def __init__(self, listen: tuple[str, int], runtime: tuple[str, int], q0=None, rate_hz: float = 100.0,
-                 joint_names: tuple[str, ...] = ARM_JOINTS):
+                 joint_names: tuple[str, ...] = ARM_JOINTS, key: bytes | None = None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sock.bind(listen)
         self.runtime = runtime
         self.joint_names = tuple(joint_names)  # the robot's arm joints (RobotModel.joint_names)
+        self.key = key  # authenticated mode: signs what it sends, takes only signed trajectories
+        self._seq = 0
         self.q = np.zeros(len(self.joint_names)) if q0 is None else np.asarray(q0, float).copy()
         self.rate_hz = float(rate_hz)
         self.trajectories = 0
@@ -48,8 +50,13 @@ class SimRobot:
         self._send(msg)
 
     def _send(self, msg: dict) -> None:
+        if self.key is not None:  # seq: the wall clock in ns, strictly increasing (links/udp.py)
+            self._seq = max(self._seq + 1, time.time_ns())
+            data = sign(self.key, json.dumps({**msg, "seq": self._seq}).encode())
+        else:
+            data = json.dumps(msg).encode()
         with contextlib.suppress(OSError):  # nobody listening yet
-            self.sock.sendto(json.dumps(msg).encode(), self.runtime)
+            self.sock.sendto(data, self.runtime)
 
     def step(self, now: float | None = None) -> None:
         """Receive trajectories, advance the pose to ``now``, publish the joint state."""
@@ -61,6 +68,10 @@ class SimRobot:
                 break
             except OSError:
                 continue
+            if self.key is not None:
+                data = verify(self.key, data)
+                if data is None:
+                    continue
             try:
                 msg = json.loads(data)
             except ValueError:

@@ -20,7 +20,8 @@ Messages from the runtime (``[interface] controller``): ``{"type": "trajectory",
 :meth:`armor_runtime.core.command.Command.to_json`.
 
 Every datagram either applies or is refused and counted under its reason
-(:attr:`ControllerLink.refused`, ``last_error``); nothing a sender puts in a datagram can raise
+(:attr:`ControllerLink.refused`, ``last_error``; in ``status.json``, ``armor doctor`` and a
+rate-limited log line: :mod:`armor_runtime.links.refusals`); nothing a sender puts in a datagram can raise
 out of :meth:`ControllerLink.poll`, and a refused datagram changes nothing. Refusals (docs/runtime.md, "Threat model
 and sender policy"):
 
@@ -61,6 +62,7 @@ from armor_runtime.core.command import Command
 from armor_runtime.core.errors import InputError
 from armor_runtime.core.joints import JointHistory
 from armor_runtime.core.settings import setting
+from armor_runtime.links.refusals import Refusals
 from armor_runtime.robot.model import ARM_JOINTS
 
 log = logging.getLogger("armor.interface")
@@ -73,7 +75,6 @@ AUTH_MAC_SIZE = 32
 AUTH_WINDOW_S = 5.0  # an authenticated datagram's seq (sender's wall clock) must be this close to ours
 MIN_KEY_BYTES = 16
 MAX_LOGGED_SENDERS = 64  # refused senders logged once each, up to this many
-REASONS = ("sender", "auth", "replay", "malformed", "future", "old")
 
 
 class MessageError(ValueError):
@@ -290,8 +291,8 @@ class ControllerLink:
         self.goal: np.ndarray | None = None
         self.joint_state_time = -np.inf
         self.received = 0
-        self.bad = 0  # refused datagrams, all reasons
-        self.refused = dict.fromkeys(REASONS, 0)
+        self.refusals = Refusals(clock)  # counted by reason, in status.json, logged at a limited rate
+        self.refused = self.refusals.counts
         self.last_error = ""
         self.sent = 0
         self.auth_seq = -1  # last accepted authenticated seq
@@ -304,9 +305,18 @@ class ControllerLink:
     def address(self) -> tuple[str, int]:
         return self.sock.getsockname()
 
+    @property
+    def bad(self) -> int:
+        """Refused datagrams, all reasons."""
+        return self.refusals.total
+
+    def status(self) -> dict:
+        """The interface's part of ``status.json`` (``armor doctor`` shows it)."""
+        return {"mode": "hmac" if self.key is not None else "plain", "listen": f"{self.address[0]}:{self.address[1]}",
+                "received": self.received, "sent": self.sent, "refused": self.refusals.to_json()}
+
     def _refuse(self, reason: str, why: str) -> None:
-        self.bad += 1
-        self.refused[reason] += 1
+        self.refusals.add(reason, why)
         self.last_error = f"{reason}: {why}"
 
     def poll(self, now: float | None = None) -> int:
@@ -316,6 +326,7 @@ class ControllerLink:
             try:
                 data, sender = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
+                self.refusals.report()  # what was refused since the last log line, once it is due
                 return ok
             except OSError as e:  # e.g. ICMP port unreachable reported on a later receive
                 self.last_error = f"socket: {e}"

@@ -73,20 +73,33 @@ def run_live(cfg: RuntimeConfig, stop: StopFlag | None = None, notifier: Notifie
     notifier.status("loading the policy and the robot model")
     runtime = Runtime.from_config(cfg)
     const = runtime.perception.constellation
-    link = link_from_config(cfg.interface, joint_names=runtime.robot.joint_names)
+    udp = link = link_from_config(cfg.interface, joint_names=runtime.robot.joint_names)
     if link_factory is not None:
         link = link_factory(cfg, link)
     sim = None
     if sim_robot:
         from armor_runtime.links.sim import SimRobot
 
-        sim = SimRobot(parse_endpoint(cfg.interface.controller), link.address,
-                       joint_names=runtime.robot.joint_names).start()
+        # signs with the service's key when there is one: unsigned, every datagram was refused
+        sim = SimRobot(parse_endpoint(cfg.interface.controller), udp.address, joint_names=runtime.robot.joint_names,
+                       key=udp.key).start()
     if not cfg.ingest.board_map:
         log.warning("no [ingest] board_map: boards are placed by the id they claim (pinned to the first uid seen); "
                     "pin them with 'armor boards pair' (docs/ingest.md, Identity)")
     ing = Ingest.for_ports(const, cfg.ingest.ports, config=AssemblerConfig.from_config(cfg.ingest)).start()
     final_state = "failed"
+
+    def save_status(state: str, st: dict | None = None) -> None:
+        """status.json for `armor doctor`: the loop's counters, the boards' problems, and the
+        interface's refusals by reason (a controller with the wrong key shows up there)."""
+        if not cfg.loop.status_path:
+            return
+        try:
+            write_status(cfg.loop.status_path, {"pid": os.getpid(), "state": state, "time": time.monotonic(),
+                                                "problems": ing.problems(), **(st or runtime.status()),
+                                                "interface": udp.status()})
+        except OSError as e:
+            log.warning("cannot write %s: %s", cfg.loop.status_path, e)
     try:
         for p in ing.wait_for_boards(cfg.ingest.wait_for_boards_s):
             log.warning("%s", p)
@@ -114,12 +127,7 @@ def run_live(cfg: RuntimeConfig, stop: StopFlag | None = None, notifier: Notifie
                 notifier.status(f"ticks {st['ticks']}, holds {st['holds']}, tick p50 "
                                 f"{tick.percentile(50) * 1e3:.1f} ms, mode {st['mode']}, "
                                 f"last hold: {st['last_hold_reason'] or '-'}")
-                if cfg.loop.status_path:
-                    try:
-                        write_status(cfg.loop.status_path, {"pid": os.getpid(), "state": "running", "time": now,
-                                                            "problems": ing.problems(), **st})
-                    except OSError as e:
-                        log.warning("cannot write %s: %s", cfg.loop.status_path, e)
+                save_status("running", st)
             if now - state["last_log"] >= cfg.loop.log_interval_s:
                 state["last_log"] = now
                 log.info("%s", runtime.times.summary())
@@ -135,12 +143,7 @@ def run_live(cfg: RuntimeConfig, stop: StopFlag | None = None, notifier: Notifie
         final_state = "stopped"
         return 130 if stop.signal == signal.SIGINT else 0
     finally:
-        if cfg.loop.status_path:  # never leave "running" behind for `armor doctor` to show
-            try:
-                write_status(cfg.loop.status_path, {"pid": os.getpid(), "state": final_state, "time": time.monotonic(),
-                                                    "problems": ing.problems(), **runtime.status()})
-            except OSError as e:
-                log.warning("cannot write %s: %s", cfg.loop.status_path, e)
+        save_status(final_state)  # never leave "running" behind for `armor doctor` to show
         ing.stop()
         if sim is not None:
             sim.stop()
