@@ -120,10 +120,17 @@ def test_service_notifies_ready_then_watchdog_and_sigterm_sends_a_final_hold(tmp
 
 
 def test_the_example_config_is_the_defaults():
+    """The shipped file is the built-in defaults but for one choice: the service listens on a Unix
+    socket (only named local users command), the defaults on loopback UDP (development, demos)."""
+    from dataclasses import replace
+
     ex = load_config(os.path.join(ROOT, "deploy", "armor.toml"))
     d = config_from_dict({})
     assert ex.planner.candidates == d.planner.candidates and ex.ranker == d.ranker and ex.safety == d.safety
-    assert ex.loop == d.loop and ex.interface == d.interface and ex.perception == d.perception
+    assert ex.interface.listen == "unix:/run/armor/interface.sock"
+    unix = {"listen": ex.interface.listen, "controller": "unix:/run/armor/controller.sock"}
+    assert ex.interface == replace(d.interface, **unix)
+    assert ex.loop == d.loop and ex.perception == d.perception
     assert ex.executor == d.executor and ex.recovery == d.recovery
 
 

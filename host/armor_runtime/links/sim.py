@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import socket
 import threading
 import time
@@ -24,8 +25,12 @@ from armor_runtime.robot.model import ARM_JOINTS
 class SimRobot:
     def __init__(self, listen: tuple[str, int], runtime: tuple[str, int], q0=None, rate_hz: float = 100.0,
                  joint_names: tuple[str, ...] = ARM_JOINTS, key: bytes | None = None):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # a unix: path (links/unixsock.py) or a UDP (host, port), as the service's [interface] is
+        self.sock = socket.socket(socket.AF_UNIX if isinstance(listen, str) else socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
+        if isinstance(listen, str):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(listen)  # a socket left by an earlier run
         self.sock.bind(listen)
         self.runtime = runtime
         self.joint_names = tuple(joint_names)  # the robot's arm joints (RobotModel.joint_names)
@@ -108,4 +113,8 @@ class SimRobot:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2)
+        path = self.address if isinstance(self.address, str) else None
         self.sock.close()
+        if path:
+            with contextlib.suppress(OSError):
+                os.unlink(path)

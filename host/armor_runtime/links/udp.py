@@ -6,7 +6,10 @@ robot stack and language can send a datagram, a datagram never blocks the 15 Hz 
 the newest message wins, which is what a stream of poses needs (a late trajectory is
 superseded, not queued). ZeroMQ would add a native dependency for features (brokers,
 reliable queues) a localhost pose stream does not use; msgpack would save bytes that do not
-matter at 15 datagrams of about 4 kB per second. The schema is in docs/runtime.md.
+matter at 15 datagrams of about 4 kB per second. The schema is in docs/runtime.md. The same
+datagrams also travel over a Unix socket (``listen = "unix:PATH"``, :mod:`armor_runtime.links.unixsock`),
+where the kernel names each sender's user: the shipped service's mode, since on loopback UDP
+any local user can send.
 
 Messages to the runtime (``[interface] listen``):
 
@@ -63,6 +66,7 @@ from armor_runtime.core.errors import InputError
 from armor_runtime.core.joints import JointHistory
 from armor_runtime.core.settings import setting
 from armor_runtime.links.refusals import Refusals
+from armor_runtime.links.unixsock import CredentialSocket, allowed_senders, is_unix, unix_path
 from armor_runtime.robot.model import ARM_JOINTS
 
 log = logging.getLogger("armor.interface")
@@ -235,6 +239,8 @@ class InterfaceConfig:
     listen: str = "127.0.0.1:47610"  # goals and joint states in (UDP JSON, docs/runtime.md)
     controller: str = "127.0.0.1:47611"  # trajectories out
     allow_from: tuple[str, ...] = ()  # sender addresses accepted; empty: the controller's host only
+    # unix: listen only: users (names or uids) who may command; empty: the service's user, root, its group
+    allow_users: tuple[str, ...] = ()
     auth_key_file: str = ""  # HMAC key (mode 0600) for authenticated datagrams; empty: plain JSON
     allow_unauthenticated: bool = False  # listen beyond loopback without a key (a trusted link only)
     # a joint state stamped later than this past the host clock is refused
@@ -250,9 +256,20 @@ def endpoint(where: str, key: str, text: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def parse_endpoint(text: str) -> tuple[str, int]:
-    """``"127.0.0.1:47610" -> ("127.0.0.1", 47610)``."""
-    return endpoint("endpoint", "address", text)
+def address(where: str, key: str, text: str) -> tuple[str, int] | str:
+    """An ``[interface]`` address: ``HOST:PORT`` -> ``(host, port)`` (UDP), ``unix:PATH`` -> ``PATH``
+    (a Unix datagram socket, :mod:`armor_runtime.links.unixsock`)."""
+    return unix_path(where, key, text) if is_unix(text) else endpoint(where, key, text)
+
+
+def parse_endpoint(text: str) -> tuple[str, int] | str:
+    """``"127.0.0.1:47610" -> ("127.0.0.1", 47610)``, ``"unix:/run/armor/interface.sock" -> "/run/..."``."""
+    return address("endpoint", "address", text)
+
+
+def address_name(addr) -> str:
+    """An address as the configuration writes it."""
+    return f"unix:{addr}" if isinstance(addr, str) else f"{addr[0]}:{addr[1]}"
 
 
 def _resolve(host: str) -> str:
@@ -269,19 +286,24 @@ class ControllerLink:
     HMAC key of authenticated mode (None: plain JSON). ``clock``: the host clock joint-state
     times are judged against (``time.monotonic``)."""
 
-    def __init__(self, listen: tuple[str, int], controller: tuple[str, int], history: JointHistory | None = None,
-                 allow: tuple[str, ...] | None = None, key: bytes | None = None,
+    def __init__(self, listen: tuple[str, int] | str, controller: tuple[str, int] | str,
+                 history: JointHistory | None = None, allow: tuple[str, ...] | None = None, key: bytes | None = None,
                  future_tolerance_s: float = FUTURE_TOLERANCE_S, clock=time.monotonic, wall_ns=time.time_ns,
                  joint_names: tuple[str, ...] = ARM_JOINTS):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        try:
-            self.sock.bind(listen)
-        except OSError as e:
-            self.sock.close()
-            raise InputError(f"[interface] listen: cannot bind {listen[0]}:{listen[1]} ({e.strerror})") from None
+        self.unix = isinstance(listen, str)  # a Unix socket path: senders named by their uid
+        if self.unix:
+            self.sock = CredentialSocket(listen)
+            self.allow = frozenset(allow or allowed_senders(()))
+        else:
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.setblocking(False)
+            try:
+                self.sock.bind(listen)
+            except OSError as e:
+                self.sock.close()
+                raise InputError(f"[interface] listen: cannot bind {listen[0]}:{listen[1]} ({e.strerror})") from None
+            self.allow = frozenset(_resolve(h) for h in (allow if allow else (controller[0],)))
         self.controller = controller
-        self.allow = frozenset(_resolve(h) for h in (allow if allow else (controller[0],)))
         self.key = key
         self.future_tolerance_s = future_tolerance_s
         self.clock = clock
@@ -297,7 +319,7 @@ class ControllerLink:
         self.sent = 0
         self.auth_seq = -1  # last accepted authenticated seq
         self._logged: set[str] = set()
-        warn = exposure_warning(listen[0], key is not None)
+        warn = None if self.unix else exposure_warning(listen[0], key is not None)
         if warn:
             log.warning("%s", warn)
 
@@ -312,7 +334,7 @@ class ControllerLink:
 
     def status(self) -> dict:
         """The interface's part of ``status.json`` (``armor doctor`` shows it)."""
-        return {"mode": "hmac" if self.key is not None else "plain", "listen": f"{self.address[0]}:{self.address[1]}",
+        return {"mode": "hmac" if self.key is not None else "plain", "listen": address_name(self.address),
                 "received": self.received, "sent": self.sent, "refused": self.refusals.to_json()}
 
     def _refuse(self, reason: str, why: str) -> None:
@@ -396,7 +418,7 @@ class ControllerLink:
             self.sock.sendto(data, self.controller)
             self.sent += 1
         except OSError as e:  # nobody listening yet is not a runtime fault; the next tick retries
-            self.last_error = f"send to {self.controller[0]}:{self.controller[1]}: {e}"
+            self.last_error = f"send to {address_name(self.controller)}: {e}"
 
     def close(self) -> None:
         self.sock.close()
@@ -409,7 +431,10 @@ def link_settings(iface) -> dict:
     refuse is never passed by the check."""
     key = load_key(iface.auth_key_file) if iface.auth_key_file else None
     listen, controller = parse_endpoint(iface.listen), parse_endpoint(iface.controller)
-    allow = tuple(_resolve(h) for h in (iface.allow_from or (controller[0],)))
+    if isinstance(listen, str):  # who may command: users, by the kernel's credentials of each datagram
+        allow = allowed_senders(tuple(iface.allow_users))
+    else:
+        allow = tuple(_resolve(h) for h in (iface.allow_from or (controller[0],)))
     return {"listen": listen, "controller": controller, "allow": allow, "key": key,
             "future_tolerance_s": iface.future_tolerance_s}
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from armor_runtime.core.errors import InputError
 from armor_runtime.core.settings import printable, setting, table_from_dict
 from armor_runtime.core.tomlio import load_toml
-from armor_runtime.links.udp import InterfaceConfig, endpoint, is_loopback, parse_endpoint
+from armor_runtime.links.udp import InterfaceConfig, address, endpoint, is_loopback, is_unix, parse_endpoint
 from armor_runtime.planning.executor import ExecutorConfig
 from armor_runtime.planning.perception import PerceptionConfig
 from armor_runtime.planning.ranker import RankerConfig
@@ -88,8 +88,7 @@ def config_from_dict(doc: dict, path: str = "<config>") -> RuntimeConfig:
     if unknown:
         raise InputError(f"{path}: unknown table [{printable(unknown[0])}] (known: {', '.join(_TABLES)})")
     tables = {name: table_from_dict(cls, doc.get(name, {}), f"{path}: [{name}]") for name, cls in _TABLES.items()}
-    for key in ("listen", "controller"):
-        endpoint(f"{path}: [interface]", key, getattr(tables["interface"], key))
+    _check_interface(path, tables["interface"])
     from armor_runtime.ingest.serial import check_port
 
     ports = tables["ingest"].ports
@@ -103,9 +102,29 @@ def config_from_dict(doc: dict, path: str = "<config>") -> RuntimeConfig:
     return RuntimeConfig(**tables, path=path)
 
 
+def _check_interface(path: str, iface: InterfaceConfig) -> None:
+    """Both addresses well formed and of one kind: UDP (``HOST:PORT``, senders named by address)
+    or a Unix socket (``unix:PATH``, senders named by user: links/unixsock.py)."""
+    where = f"{path}: [interface]"
+    for key in ("listen", "controller"):
+        address(where, key, getattr(iface, key))
+    unix = [is_unix(iface.listen), is_unix(iface.controller)]
+    if unix[0] != unix[1]:
+        raise InputError(f"{where}: 'listen' and 'controller' must both be unix:PATH or both HOST:PORT, got "
+                         f"{iface.listen!r} and {iface.controller!r}")
+    if unix[0] and iface.allow_from:
+        raise InputError(f"{where}: 'allow_from' names network addresses; a unix: listen names who may command "
+                         "with 'allow_users'")
+    if not unix[0] and iface.allow_users:
+        raise InputError(f"{where}: 'allow_users' needs a unix: listen (a UDP datagram does not say which user "
+                         "sent it)")
+
+
 def _check_exposure(path: str, iface: InterfaceConfig) -> None:
     """Listening beyond loopback without authentication lets anyone on that network command the
     robot: refused unless the file says so explicitly (docs/runtime.md, "Threat model")."""
+    if is_unix(iface.listen):  # a file on this computer: nothing beyond it can reach it
+        return
     host = endpoint(f"{path}: [interface]", "listen", iface.listen)[0]
     if not is_loopback(host) and not iface.auth_key_file and not iface.allow_unauthenticated:
         raise InputError(f"{path}: [interface] listen = {iface.listen!r} is beyond loopback and no auth_key_file is "

@@ -23,7 +23,8 @@ from armor_runtime.service.config import InterfaceConfig, load_config, parse_end
 
 def allowed_peers(iface: InterfaceConfig) -> list[str]:
     """Addresses beyond loopback the service must reach: the controller and ``allow_from``."""
-    hosts = [parse_endpoint(iface.controller)[0], *iface.allow_from]
+    controller = parse_endpoint(iface.controller)
+    hosts = [*([] if isinstance(controller, str) else [controller[0]]), *iface.allow_from]  # a unix: path: none
     out: list[str] = []
     for h in hosts:
         if is_loopback(h):

@@ -16,15 +16,23 @@ import socket
 from pathlib import Path
 
 from armor_runtime.core.errors import InputError
-from armor_runtime.links.udp import exposure_warning
+from armor_runtime.links.udp import exposure_warning, is_unix
 from armor_runtime.service.config import RuntimeConfig, load_config, parse_endpoint
 
 
 def check_endpoints(cfg: RuntimeConfig) -> list[str]:
     """Raise :class:`InputError` for a host that does not resolve; return warnings."""
     warnings = []
+    folders = set()
     for key in ("listen", "controller"):
         text = getattr(cfg.interface, key)
+        if is_unix(text):
+            folder = Path(parse_endpoint(text)).parent
+            if not folder.is_dir() and folder not in folders:
+                folders.add(folder)
+                warnings.append(f"{cfg.path}: [interface] '{key}': folder {folder} is not there now (systemd makes "
+                                "/run/armor when the unit starts: RuntimeDirectory=armor)")
+            continue
         host, port = parse_endpoint(text)
         try:
             infos = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
@@ -89,4 +97,6 @@ def config_warning(path: str | Path) -> str | None:
         iface = load_config(path).interface
     except InputError as e:
         return f"runtime configuration: {e}"
+    if is_unix(iface.listen):  # a file on this computer: other machines cannot reach it
+        return None
     return exposure_warning(parse_endpoint(iface.listen)[0], bool(iface.auth_key_file))
