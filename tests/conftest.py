@@ -167,3 +167,17 @@ def tiny(robot, tmp_path_factory):
                     'xyz = [0.0, 0.0, 0.0]\nrpy = [0.0, 0.0, 0.0]\noptics = "tof4"\n')
     path.write_text("\n".join(text))
     return load_constellation(path, robot)
+
+
+@pytest.fixture
+def public_dir():
+    """A folder an unprivileged user can reach (pytest's own tmp folders are root-only, 0700)."""
+    import os
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    d = Path(tempfile.mkdtemp(prefix="armor-tests-", dir="/tmp"))
+    os.chmod(d, 0o755)
+    yield d
+    shutil.rmtree(d, ignore_errors=True)

@@ -152,18 +152,6 @@ def replay_config(tmp_path_factory, model_path):
     return cfg
 
 
-@pytest.fixture
-def public_dir():
-    """A folder an unprivileged user can reach (pytest's own tmp folders are root-only, 0700)."""
-    import shutil
-    import tempfile
-
-    d = Path(tempfile.mkdtemp(prefix="armor-ops-", dir="/tmp"))
-    os.chmod(d, 0o755)
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
-
-
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory):
     """A 40-sample dataset in the generator's schema (the training tests' writer)."""

@@ -412,9 +412,8 @@ def test_the_service_reports_refusals_and_its_simulated_robot_signs(tmp_path, mo
     its refusals by reason."""
     import os
     import signal
-    import subprocess
-    import sys
-    import tty
+
+    from live_service import live_service, wait_interface
 
     from armor_runtime.core.stagetiming import read_status
     from armor_runtime.links.udp import sign
@@ -427,40 +426,19 @@ def test_the_service_reports_refusals_and_its_simulated_robot_signs(tmp_path, mo
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(LOCAL)
             ports.append(s.getsockname()[1])
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    status = tmp_path / "status.json"
-    cfg = tmp_path / "armor.toml"
-    cfg.write_text(f'[planner]\nmodel = "{model_path}"\ncandidates = 2\n'
-                   f'[ingest]\nports = ["{os.ttyname(slave)}"]\nwait_for_boards_s = 0.0\n'
-                   f'[loop]\nstatus_path = "{status}"\n[interface]\nlisten = "127.0.0.1:{ports[0]}"\n'
-                   f'controller = "127.0.0.1:{ports[1]}"\nauth_key_file = "{keyfile}"\n')
-    proc = subprocess.Popen([sys.executable, "-m", "armor_runtime", "run", "--config", str(cfg), "--sim-robot"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
-
-    def interface():
-        st = read_status(status) if proc.poll() is None else None
-        return (st or {}).get("interface")
-
-    try:
-        assert _wait(lambda: (interface() or {}).get("received", 0) > 0, timeout=120), proc.poll()
-        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        for i in range(4):  # a controller with the wrong key
-            tx.sendto(sign(b"w" * 32, json.dumps({**_state(None, 0.1), "seq": time.time_ns() + i}).encode()),
-                      ("127.0.0.1", ports[0]))
-        tx.close()
-        assert _wait(lambda: (interface() or {}).get("refused", {}).get("auth") == 4, timeout=60), interface()
+    iface = (f'listen = "127.0.0.1:{ports[0]}"\ncontroller = "127.0.0.1:{ports[1]}"\n'
+             f'auth_key_file = "{keyfile}"\n')
+    with live_service(tmp_path, model_path, iface, "--sim-robot") as (proc, status):
+        wait_interface(proc, status, lambda i: i.get("received", 0) > 0)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            for i in range(4):  # a controller with the wrong key
+                tx.sendto(sign(b"w" * 32, json.dumps({**_state(None, 0.1), "seq": time.time_ns() + i}).encode()),
+                          ("127.0.0.1", ports[0]))
+        wait_interface(proc, status, lambda i: i.get("refused", {}).get("auth") == 4, timeout=60)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 0, err
-        final = read_status(status)["interface"]
-        assert final["mode"] == "hmac" and final["received"] > 0 and final["refused"]["auth"] == 4
-        assert final["refused"]["total"] == 4  # the simulated robot's own datagrams were all accepted
-        assert "refused 1 datagrams (auth 1;" in err and "same auth_key_file" in err
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        os.close(master)
-        os.close(slave)
+    assert proc.returncode == 0, err
+    final = read_status(status)["interface"]
+    assert final["mode"] == "hmac" and final["received"] > 0 and final["refused"]["auth"] == 4
+    assert final["refused"]["total"] == 4  # the simulated robot's own datagrams were all accepted
+    assert "refused 1 datagrams (auth 1;" in err and "same auth_key_file" in err

@@ -7,13 +7,10 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import socket
 import subprocess
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,15 +21,6 @@ from armor_runtime.service.config import config_from_dict
 
 NOBODY = 65534
 GOAL = {"type": "goal", "q": [0.25] * 14}
-
-
-@pytest.fixture
-def public_dir():
-    """A folder another user can reach (pytest's tmp folders are 0700)."""
-    d = Path(tempfile.mkdtemp(prefix="armor-local-", dir="/tmp"))
-    os.chmod(d, 0o755)
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
 
 
 def _as_nobody(address) -> str:
@@ -140,38 +128,18 @@ def test_an_unknown_user_is_one_sentence():
 def test_the_service_runs_on_a_unix_socket_with_its_simulated_robot(tmp_path, model_path):
     """The shipped configuration's mode, end to end: `armor run --sim-robot` over unix: sockets."""
     import signal
-    import tty
+
+    from live_service import live_service, wait_interface
 
     from armor_runtime.core.stagetiming import read_status
 
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    status, sock = tmp_path / "status.json", tmp_path / "interface.sock"
-    cfg = tmp_path / "armor.toml"
-    cfg.write_text(f'[planner]\nmodel = "{model_path}"\ncandidates = 2\n'
-                   f'[ingest]\nports = ["{os.ttyname(slave)}"]\nwait_for_boards_s = 0.0\n'
-                   f'[loop]\nstatus_path = "{status}"\n[interface]\nlisten = "unix:{sock}"\n'
-                   f'controller = "unix:{tmp_path / "controller.sock"}"\n')
-    proc = subprocess.Popen([sys.executable, "-m", "armor_runtime", "run", "--config", str(cfg), "--sim-robot"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
-    try:
-        end = time.monotonic() + 120
-        while proc.poll() is None and time.monotonic() < end:
-            st = read_status(status)
-            if st and st.get("interface", {}).get("received", 0) > 0:
-                break
-            time.sleep(0.1)
-        assert proc.poll() is None, proc.communicate()
+    sock = tmp_path / "interface.sock"
+    iface = f'listen = "unix:{sock}"\ncontroller = "unix:{tmp_path / "controller.sock"}"\n'
+    with live_service(tmp_path, model_path, iface, "--sim-robot") as (proc, status):
+        wait_interface(proc, status, lambda i: i.get("received", 0) > 0)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 0, err
-        final = read_status(status)["interface"]
-        assert final["listen"] == f"unix:{sock}" and final["received"] > 0 and final["refused"]["total"] == 0
-        assert not sock.exists()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        os.close(master)
-        os.close(slave)
+    assert proc.returncode == 0, err
+    final = read_status(status)["interface"]
+    assert final["listen"] == f"unix:{sock}" and final["received"] > 0 and final["refused"]["total"] == 0
+    assert not sock.exists()
