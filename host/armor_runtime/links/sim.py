@@ -11,24 +11,31 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import socket
 import threading
 import time
 
 import numpy as np
 
-from armor_runtime.links.udp import MAX_DATAGRAM
+from armor_runtime.links.udp import MAX_DATAGRAM, sign, verify
 from armor_runtime.robot.model import ARM_JOINTS
 
 
 class SimRobot:
     def __init__(self, listen: tuple[str, int], runtime: tuple[str, int], q0=None, rate_hz: float = 100.0,
-                 joint_names: tuple[str, ...] = ARM_JOINTS):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                 joint_names: tuple[str, ...] = ARM_JOINTS, key: bytes | None = None):
+        # a unix: path (links/unixsock.py) or a UDP (host, port), as the service's [interface] is
+        self.sock = socket.socket(socket.AF_UNIX if isinstance(listen, str) else socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
+        if isinstance(listen, str):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(listen)  # a socket left by an earlier run
         self.sock.bind(listen)
         self.runtime = runtime
         self.joint_names = tuple(joint_names)  # the robot's arm joints (RobotModel.joint_names)
+        self.key = key  # authenticated mode: signs what it sends, takes only signed trajectories
+        self._seq = 0
         self.q = np.zeros(len(self.joint_names)) if q0 is None else np.asarray(q0, float).copy()
         self.rate_hz = float(rate_hz)
         self.trajectories = 0
@@ -48,8 +55,13 @@ class SimRobot:
         self._send(msg)
 
     def _send(self, msg: dict) -> None:
+        if self.key is not None:  # seq: the wall clock in ns, strictly increasing (links/udp.py)
+            self._seq = max(self._seq + 1, time.time_ns())
+            data = sign(self.key, json.dumps({**msg, "seq": self._seq}).encode())
+        else:
+            data = json.dumps(msg).encode()
         with contextlib.suppress(OSError):  # nobody listening yet
-            self.sock.sendto(json.dumps(msg).encode(), self.runtime)
+            self.sock.sendto(data, self.runtime)
 
     def step(self, now: float | None = None) -> None:
         """Receive trajectories, advance the pose to ``now``, publish the joint state."""
@@ -61,6 +73,10 @@ class SimRobot:
                 break
             except OSError:
                 continue
+            if self.key is not None:
+                data = verify(self.key, data)
+                if data is None:
+                    continue
             try:
                 msg = json.loads(data)
             except ValueError:
@@ -97,4 +113,8 @@ class SimRobot:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2)
+        path = self.address if isinstance(self.address, str) else None
         self.sock.close()
+        if path:
+            with contextlib.suppress(OSError):
+                os.unlink(path)
