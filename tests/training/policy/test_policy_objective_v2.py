@@ -130,3 +130,21 @@ def test_a_warm_start_continues_with_the_loss_it_stopped_at(data, tmp_path):
     # a warm start needs the same network
     assert main(["train", str(data), "--out", str(tmp_path / "d"), "--max-steps", "2", "--init",
                  str(first / "last.pt"), *ARGS, "--set", "dim_model=64"]) == 2
+
+
+def test_the_shipped_checkpoint_is_small_and_warm_starts(data, tmp_path):
+    """``export --checkpoint-out`` writes fp16 weights without the optimiser; ``--init`` takes it."""
+    from armor_train.policy.train import ship_checkpoint
+
+    run = tmp_path / "run"
+    assert main(["train", str(data), "--out", str(run), "--max-steps", "20", *ARGS]) == 0
+    size = ship_checkpoint(run / "last.pt", tmp_path / "ship.ckpt.pt")
+    assert size < 0.7 * (run / "last.pt").stat().st_size
+    policy, ck = load_checkpoint(tmp_path / "ship.ckpt.pt")
+    assert "optimizer" not in ck and ck["weights"] == "fp16" and ck["history"][0]["steps"] == 20
+    full, _ = load_checkpoint(run / "last.pt")
+    for k, v in full.state_dict().items():
+        torch.testing.assert_close(policy.state_dict()[k].float(), v.float(), atol=2e-3, rtol=2e-3)
+    assert main(["train", str(data), "--out", str(tmp_path / "warm"), "--max-steps", "5", "--init",
+                 str(tmp_path / "ship.ckpt.pt"), *ARGS]) == 0
+    assert [h["steps"] for h in load_checkpoint(tmp_path / "warm" / "last.pt")[1]["history"]] == [20, 5]

@@ -30,6 +30,10 @@ def register(sub) -> None:
     p.add_argument("--weights", choices=("fp32", "fp16"), default="fp32",
                    help="fp16: store weights rounded to float16 (half the file, float32 compute)")
     p.add_argument("--no-check-hash", action="store_true", help="do not compare with --urdf/--constellation")
+    p.add_argument("--checkpoint-out", default=None, metavar="PT",
+                   help="also write the training checkpoint to ship beside the model: fp16 weights with the "
+                        "normalisation and kinematics buffers, config, statistics and history, no optimiser "
+                        "(what 'armor-train train --init' warm-starts from)")
     p.add_argument("--trained-geometry", nargs=2, metavar=("URDF", "SPHERES"),
                    help="the robot files the training data were made with, when only their collision geometry "
                         "differs from --urdf/--spheres: checked, then the model is stamped for the target robot "
@@ -57,4 +61,9 @@ def run(args) -> int:
                    stamp_hash=stamp)
     errs = ", ".join(f"N={n}: {e:.1e}" for n, e in r["parity"].items())
     print(f"wrote {r['path']} ({r['bytes'] / 1e6:.1f} MB); ONNX Runtime vs PyTorch max error {errs}")
+    if args.checkpoint_out:
+        from ..policy.train import ship_checkpoint
+
+        size = ship_checkpoint(args.checkpoint, args.checkpoint_out)
+        print(f"wrote {args.checkpoint_out} ({size / 1e6:.1f} MB): the training checkpoint to warm-start from")
     return 0

@@ -61,6 +61,19 @@ def curve_rows(log: Path, max_rows: int = 12) -> list[dict]:
     return rows
 
 
+def run_history(run: Path) -> list[dict]:
+    """The training history the run's checkpoint carries (every run that led to it), or []."""
+    ck = run / "last.pt"
+    if not ck.is_file():
+        return []
+    import torch
+
+    try:
+        return list(torch.load(ck, map_location="cpu", weights_only=False).get("history", []))
+    except Exception:  # a card without a history is still a card; a broken checkpoint is not this tool's to judge
+        return []
+
+
 def render(onnx_path: Path, run: Path, measures: list[Path], title: str | None = None, machine: str | None = None,
            export_cmd: str | None = None) -> str:
     meta = _onnx_meta(onnx_path)
@@ -96,6 +109,21 @@ def render(onnx_path: Path, run: Path, measures: list[Path], title: str | None =
               f"training wall time on {machine or cpu_name()} (torch threads as in the command).", ""]
     if options:
         lines += ["```", train_command(options), "```", ""]
+    history = run_history(run)
+    if history:
+        total = {k: sum(float(h.get(k, 0) or 0) for h in history) for k in ("steps", "rows_seen", "cpu_minutes")}
+        lines += [f"History: {len(history)} run(s), {int(total['steps'])} steps, {int(total['rows_seen'])} rows seen, "
+                  f"{total['cpu_minutes']:.0f} CPU-minutes in all (each run warm-starts from the one before with "
+                  "`--init`; the checkpoint carries the list):", "",
+                  "| run | data | generator | steps | rows seen | CPU-minutes | machine | val admitted | val colliding "
+                  "| blind gap |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for i, h in enumerate(history, 1):
+            last = h.get("last") or {}
+            lines.append(f"| {i} | `{h.get('data')}` | v{h.get('generator_version')} | {h.get('steps')} | "
+                         f"{h.get('rows_seen')} | {h.get('cpu_minutes')} | {h.get('machine')} | "
+                         f"{_fmt(str(last.get('val_admitted', '')))} | {_fmt(str(last.get('val_collide', '')))} | "
+                         f"{_fmt(str(last.get('blind_gap', '')))} |")
+        lines.append("")
     rows = curve_rows(run / "log.csv")
     if rows:
         lines += ["Learning curve (`log.csv`; plot `curves.png` beside it; losses in normalised units, blind gap = "

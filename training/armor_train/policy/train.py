@@ -120,6 +120,27 @@ def save_checkpoint(path: Path, **state) -> None:
         raise
 
 
+SHIPPED_KEYS = ("config", "stats", "data", "hash", "rate_hz", "joint_names", "sensor", "version", "parameters",
+                "seed", "options", "step", "seconds", "history", "last")
+
+
+def ship_checkpoint(path: str | Path, out: str | Path) -> int:
+    """The checkpoint a model ships with (issue #28): fp16 weights with the normalisation and kinematics
+    buffers (integer buffers kept), config, statistics, data summary and history; no optimiser or RNG
+    state, so it is a few MB. ``--init`` warm-starts from it on any machine. Returns its size in bytes."""
+    _, ck = load_checkpoint(path)
+    slim = {k: ck[k] for k in SHIPPED_KEYS if k in ck}
+    slim["model"] = {k: (v.half() if v.is_floating_point() else v) for k, v in ck["model"].items()}
+    slim["weights"] = "fp16"
+    out = Path(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(out, **slim)
+    except OSError as e:
+        raise InputError(f"{out}: cannot write ({e.strerror})") from None
+    return out.stat().st_size
+
+
 def load_checkpoint(path: str | Path) -> tuple[ACTPolicy, dict]:
     """The policy (eval mode, statistics loaded) and the raw checkpoint dict."""
     p = Path(path)
