@@ -179,7 +179,7 @@ def _read_shard(path):
 def test_datagen_on_a_full_disk_stops_cleanly_and_resumes(mounts, tmp_path):
     import numpy as np
 
-    disk = mounts.tmpfs("small", "1700k")
+    disk = mounts.tmpfs("small", "2000k")
     args = ("datagen", "--count", "120", "--seed", "4", "--workers", "1", "--no-progress", "--out")
     proc = run_cli("armor-train", *args, disk / "d")
     assert proc.returncode != -11  # HDF5 used to segfault here
