@@ -18,7 +18,8 @@ def register(sub) -> None:
                     "final-hand shift), candidate diversity (median spread of the final hand positions of N "
                     "candidates at the runtime's latent scale) and, with --clearance K, the collision share and "
                     "smallest obstacle distance of the seeing, blind and expert chunks on K avoidance samples "
-                    "(their stored scenes, MuJoCo). Prints one JSON object; --json writes it too.",
+                    "(their stored scenes, MuJoCo); with --gates K the v2 gate figures and verdicts (docs/policy.md). "
+                    "Prints one JSON object; --json writes it too.",
         epilog=example("armor-train measure build/policy/best.pt build/data --split train --limit 512 "
                        "--clearance 200 --json build/policy/measure-train.json"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -33,6 +34,10 @@ def register(sub) -> None:
                    help="z scale (default: the runtime's planner.latent_scale)")
     p.add_argument("--clearance", type=int, default=0, metavar="K",
                    help="also follow the chunks of K avoidance samples in MuJoCo (default 0: off)")
+    p.add_argument("--gates", type=int, default=0, metavar="K",
+                   help="also the v2 gate figures on K avoidance rows (MuJoCo collisions, runtime admission, "
+                        "progress; the policy, blinded and the straight line) and gate A and B verdicts "
+                        "(docs/policy.md; default 0: off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--json", default=None, metavar="FILE", help="also write the result here")
@@ -49,7 +54,7 @@ def run(args) -> int:
     from ..policy.train import load_checkpoint
     from ..strategies import STRATEGIES
 
-    for name in ("limit", "diversity_obs", "clearance"):
+    for name in ("limit", "diversity_obs", "clearance", "gates"):
         if getattr(args, name) < 0:
             raise InputError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 0")
     if args.threads is not None:
@@ -72,6 +77,15 @@ def run(args) -> int:
         if len(avoid) == 0:
             raise InputError(f"{args.data}: no avoidance samples in split {args.split!r} for --clearance")
         result["clearance"] = obstacle_clearance(policy, ds, avoid.tolist())
+    if args.gates:
+        from ..policy.gates import gate_measures, gate_verdict
+
+        g = gate_measures(policy, ds, robot, ck.get("sensor", "tof"), args.gates)
+        if not g.get("rows"):
+            raise InputError(f"{args.data}: no avoidance samples in split {args.split!r} for --gates")
+        verdicts = {k: gate_verdict(g, result["blind_gap"], k) for k in ("A", "B")}
+        result["gates"] = {**g, **{f"gate_{k}": {name: {"value": v, "target": t, "met": bool(ok)}
+                                                 for name, (v, t, ok) in vk.items()} for k, vk in verdicts.items()}}
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:
