@@ -1,0 +1,532 @@
+"""Refinement: a bounded-time local optimiser that bends colliding chunks round what the sensors see.
+
+Why: the runtime can only rank the policy's chunks, so when every chunk passes through an
+obstacle (the demo's two posts: issue #27) it can only hold. Learned proposals paired with
+test-time optimisation against the point cloud do better (Neural MP, Dalal et al. 2024;
+cuRobo's sphere-SDF trajectory optimisation, Sundaralingam et al. 2023). This stage runs on a
+*dead end* (no ranked candidate is clear), before the hold and recovery, and is skipped
+otherwise, so a tick with a clear winner costs nothing more and commands are unchanged.
+
+**Seeds** (at most ``[refine] seeds``): the previous tick's refined chunk shifted to now (warm
+start: a detour keeps going the way it went), the straight joint-space line to the goal (the
+honest baseline: in the prototype it won every open-loop move), the best ``ranked_seeds``
+policy candidates (largest smallest SDF), and the line bent to distinct *sides* of the nearest
+obstacle: at the line's worst step, the sphere closest to the cloud is pushed ``side_m`` along
+two directions across its motion (away from the nearest point, and across both), each mapped
+to joints by the damped pseudo-inverse of that sphere's Jacobian, faded in and out along the
+chunk. A single seed falls into the local minimum of the obstacle's middle; seeds on distinct
+sides do not.
+
+**Cost** per seed ``X (k, n)`` from the fixed ``q0``: ``w_obs / 2 * sum_{t,s} max(0, m - sdf_ts)^2``
+(a squared hinge on each moving sphere's SDF to its nearest perceived point, with
+``m = [ranker] clearance_m + margin_m``), ``1/2 * sum_t |X_t - X_{t-1}|^2`` (smoothness,
+``X_0 = q0``) and ``w_end / 2 * |X_k - end|^2`` (the seed's own end: goal progress is kept).
+The sphere gradients are analytic: for a revolute joint ``j`` upstream of sphere ``s``,
+``d c_s / d q_j = a_j x (c_s - o_j)`` (world axis ``a_j``, joint origin ``o_j``), so
+``d cost / d q_j = a_j . ((c_s - o_j) x g_s)`` for the sphere's Cartesian gradient ``g_s``.
+Steps are CHOMP's (Ratliff et al. 2009), preconditioned by the smoothness metric
+``A = K^T K`` (``K`` the first difference from ``q0``, ``A^-1_ij = min(i, j)``, two cumulative
+sums), so a push at one waypoint moves its neighbours with it; each step is capped at
+``max_step_rad`` and projected onto the joint limits and, step by step from ``q0``, onto the
+velocity limits (``safety.Safety.clamp``'s rule), so every iterate is a command the safety
+stage would pass unchanged.
+
+**Pruning**: only points within ``prune_m`` of some seed's swept spheres are kept (once per
+tick), and per iteration a link's spheres are evaluated only where the link's bounding ball
+comes within the hinge margin of a point (an exact bound: the others have zero hinge cost).
+
+**Acceptance** is the runtime's own: every refined chunk goes through ``Ranker.min_sdf`` and
+``Ranker.is_clear`` on the exact trajectory, never a threshold of this module. Among clear
+ones the stage keeps those whose final goal error is within ``[ranker] goal_slack_rad`` of the
+best, then takes the *shortest* joint-space path (not the lowest sum of 1/SDF, which favours
+detours that veer into space the sensors have not seen: the prototype's lesson (b)). When none
+is clear the tick goes on exactly as without this stage (hold, then recovery).
+
+**Time**: the loop stops after ``iterations``, or when no seed has a hinge-active pair left,
+or when ``budget_ms`` has passed on the clock the tick passes in (tests give a fake one).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from armor_runtime.core.settings import setting
+from armor_runtime.planning.costkernel import AVAILABLE
+
+if AVAILABLE:  # optional, as for the ranker's kernel: the numpy path below is the fallback
+    import numba
+
+log = logging.getLogger("armor.control.refine")
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """``[refine]`` of the runtime configuration (docs/runtime.md, "Refinement")."""
+
+    enabled: bool = True
+    seeds: int = setting(6, ge=1, le=32)  # seeds refined per dead-end tick (warm start, line, ranked, sides)
+    ranked_seeds: int = setting(1, ge=0, le=32)  # of them, the policy's best candidates
+    iterations: int = setting(40, ge=1, le=1000)  # at most this many steps per tick
+    budget_ms: float = setting(20.0, gt=0, le=1000)  # and stop once this much of the tick is spent
+    margin_m: float = setting(0.03, ge=0, le=0.5)  # the hinge acts this far beyond [ranker] clearance_m
+    side_m: float = setting(0.15, ge=0, le=1)  # side seeds push the nearest sphere this far across its way
+    w_obs: float = setting(400.0, ge=0, le=1e6)  # weight of the clearance hinge
+    w_end: float = setting(0.2, ge=0, le=1e6)  # weight of staying at the seed's end (goal progress)
+    step: float = setting(0.5, gt=0, le=10)  # preconditioned gradient step
+    max_step_rad: float = setting(0.1, gt=0, le=1)  # per iteration, per joint
+    prune_m: float = setting(0.3, ge=0, le=5)  # points farther than this from every seed's spheres are dropped
+
+
+@dataclass
+class Refined:
+    """What a refinement tick produced. ``trajectory (k, n)`` is None when no refined chunk is clear."""
+
+    trajectory: np.ndarray | None
+    min_sdf: float
+    seed: str  # which seed won ("line", "side1", "ranked0", "warm", ...)
+    moved_rad: float  # largest joint change from the winning seed over the chunk
+    iterations: int
+    tried: int  # seeds refined
+    clear: int  # of them clear by the ranker's test
+    stopped: str  # "iterations", "converged" or "budget"
+    seeds: dict = field(default_factory=dict)
+
+
+class SphereJacobian:
+    """The robot's moving spheres and the joints upstream of each, for analytic gradients.
+
+    Built once per robot: per arm joint the link it moves (its child), its axis in that link's
+    frame; per moving sphere ``ancestors (S, n)`` bool; per moving link a bounding ball of its
+    spheres (centre in the link frame, radius including the sphere radii) for pruning."""
+
+    def __init__(self, robot):
+        sp = robot.spheres
+        self.robot = robot
+        n = robot.n_joints
+        names = list(robot.joint_names)
+        moving = robot.moving_links()
+        sphere = np.flatnonzero(moving[sp.link])  # indices into the sphere set, link by link
+        self.sphere = sphere[np.argsort(sp.link[sphere], kind="stable")]
+        self.link = sp.link[self.sphere]
+        self.local = sp.center[self.sphere]
+        self.radius = sp.radius[self.sphere]
+        self.joint_link = np.zeros(n, int)
+        self.axis_local = np.zeros((n, 3))
+        for k in range(len(robot.link_names)):
+            name = robot.joint_of_link(k)
+            if name in names:
+                j = names.index(name)
+                self.joint_link[j] = k
+                self.axis_local[j] = robot.urdf.joints[name].axis
+        anc_of_link = np.zeros((len(robot.link_names), n), bool)
+        for k in range(len(robot.link_names)):
+            a = k
+            while a >= 0:
+                name = robot.joint_of_link(a)
+                if name in names:
+                    anc_of_link[k, names.index(name)] = True
+                a = int(robot.parent[a])
+        self.ancestors = anc_of_link[self.link]  # (S, n)
+        self.links = np.unique(self.link)  # moving links with spheres
+        self.sphere_link_pos = np.searchsorted(self.links, self.link)  # (S,) index into links
+        ball_c, ball_r = [], []
+        for li in self.links:
+            m = self.link == li
+            lo, hi = (self.local[m] - self.radius[m, None]).min(0), (self.local[m] + self.radius[m, None]).max(0)
+            c = 0.5 * (lo + hi)
+            ball_c.append(c)
+            ball_r.append((np.linalg.norm(self.local[m] - c, axis=1) + self.radius[m]).max())
+        self.ball_local = np.array(ball_c)
+        self.ball_radius = np.array(ball_r)
+        self.link_start = np.searchsorted(self.link, np.append(self.links, np.iinfo(np.int64).max)).astype(np.int64)
+        self._kernel_args = tuple(np.ascontiguousarray(a) for a in (
+            self.link_start, self.link.astype(np.int64), self.local.astype(np.float64), self.radius.astype(np.float64),
+            self.ancestors, self.links.astype(np.int64), self.ball_local, self.ball_radius,
+            self.joint_link.astype(np.int64), self.axis_local))
+
+    def centres(self, rot, trans) -> np.ndarray:
+        """Link poses ``rot (..., L, 3, 3)``, ``trans (..., L, 3)`` -> moving sphere centres ``(..., S, 3)``."""
+        return trans[..., self.link, :] + np.einsum("...sij,sj->...si", rot[..., self.link, :, :], self.local)
+
+    def balls(self, rot, trans) -> np.ndarray:
+        """Centres of the moving links' bounding balls ``(..., Lm, 3)``."""
+        return trans[..., self.links, :] + np.einsum("...lij,lj->...li", rot[..., self.links, :, :], self.ball_local)
+
+    def joint_frames(self, rot, trans) -> tuple[np.ndarray, np.ndarray]:
+        """World axes and origins of the arm joints ``(..., n, 3)`` each."""
+        axes = np.einsum("...jab,jb->...ja", rot[..., self.joint_link, :, :], self.axis_local)
+        return axes, trans[..., self.joint_link, :]
+
+    def pullback(self, g_c: np.ndarray, c: np.ndarray, sphere: np.ndarray, axes: np.ndarray,
+                 origins: np.ndarray) -> np.ndarray:
+        """Cartesian gradients ``g_c (H, 3)`` at centres ``c (H, 3)`` of spheres ``sphere (H,)``, with
+        their poses' joint ``axes``, ``origins (H, n, 3)`` -> joint gradients ``(H, n)``:
+        ``a_j . ((c - o_j) x g)`` where joint ``j`` is upstream of the sphere, else 0."""
+        r = c[:, None, :] - origins
+        return (axes * np.cross(r, g_c[:, None, :])).sum(-1) * self.ancestors[sphere]
+
+    def jacobian(self, c: np.ndarray, sphere: int, axes: np.ndarray, origins: np.ndarray) -> np.ndarray:
+        """``d c / d q (3, n)`` of one sphere at centre ``c (3,)`` (joint ``axes``, ``origins (n, 3)``)."""
+        return (np.cross(axes, c[None] - origins) * self.ancestors[sphere][:, None]).T
+
+
+def _at(rot, trans, b, t, lk, x, y, z):
+    """The point ``(x, y, z)`` of link ``lk``'s frame in the base frame, at pose ``(b, t)``."""
+    r = rot[b, t, lk]
+    return (trans[b, t, lk, 0] + r[0, 0] * x + r[0, 1] * y + r[0, 2] * z,
+            trans[b, t, lk, 1] + r[1, 0] * x + r[1, 1] * y + r[1, 2] * z,
+            trans[b, t, lk, 2] + r[2, 0] * x + r[2, 1] * y + r[2, 2] * z)
+
+
+def _hinge(rot, trans, points, margin, link_start, sph_link, sph_local, sph_radius, sph_anc, ball_link, ball_local,
+           ball_radius, joint_link, axis_local, cost, grad, low):
+    """The compiled body of :func:`clearance_cost` (same arguments as its numpy path, spheres sorted
+    by link: link ``l``'s are ``link_start[l] .. link_start[l + 1] - 1``); fills ``cost (B,)``,
+    ``grad (B, k, n)``, ``low (B,)``. One pass per pose: link balls against every point, then the
+    near links' spheres, their nearest point and, for a hinge-active pair, the pullback through
+    every upstream joint (``a_j . ((c - o_j) x g)``)."""
+    nb, nk = rot.shape[0], rot.shape[1]
+    npts = points.shape[0]
+    nl = ball_link.shape[0]
+    nj = joint_link.shape[0]
+    near = np.empty(npts, np.int64)
+    for b in range(nb):
+        for t in range(nk):
+            for li in range(nl):
+                lk = ball_link[li]
+                bx, by, bz = _at(rot, trans, b, t, lk, ball_local[li, 0], ball_local[li, 1], ball_local[li, 2])
+                reach = margin + ball_radius[li]
+                reach2 = reach * reach
+                nn = 0  # the points within the hinge's reach of this link's ball: all its spheres can see
+                for p in range(npts):
+                    dx = points[p, 0] - bx
+                    dy = points[p, 1] - by
+                    dz = points[p, 2] - bz
+                    if dx * dx + dy * dy + dz * dz < reach2:
+                        near[nn] = p
+                        nn += 1
+                if nn == 0:
+                    continue
+                for s in range(link_start[li], link_start[li + 1]):
+                    cx, cy, cz = _at(rot, trans, b, t, lk, sph_local[s, 0], sph_local[s, 1], sph_local[s, 2])
+                    best = np.inf
+                    jp = 0
+                    for q in range(nn):
+                        p = near[q]
+                        dx = cx - points[p, 0]
+                        dy = cy - points[p, 1]
+                        dz = cz - points[p, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 < best:
+                            best = d2
+                            jp = p
+                    dist = np.sqrt(best)
+                    sdf = dist - sph_radius[s]
+                    low[b] = min(low[b], sdf)
+                    h = margin - sdf
+                    if h <= 0.0:
+                        continue
+                    cost[b] += 0.5 * h * h
+                    inv = 1.0 / max(dist, 1e-9)
+                    gx = -h * (cx - points[jp, 0]) * inv
+                    gy = -h * (cy - points[jp, 1]) * inv
+                    gz = -h * (cz - points[jp, 2]) * inv
+                    for j in range(nj):
+                        if not sph_anc[s, j]:
+                            continue
+                        jl = joint_link[j]
+                        ax = rot[b, t, jl, 0, 0] * axis_local[j, 0] + rot[b, t, jl, 0, 1] * axis_local[j, 1] \
+                            + rot[b, t, jl, 0, 2] * axis_local[j, 2]
+                        ay = rot[b, t, jl, 1, 0] * axis_local[j, 0] + rot[b, t, jl, 1, 1] * axis_local[j, 1] \
+                            + rot[b, t, jl, 1, 2] * axis_local[j, 2]
+                        az = rot[b, t, jl, 2, 0] * axis_local[j, 0] + rot[b, t, jl, 2, 1] * axis_local[j, 1] \
+                            + rot[b, t, jl, 2, 2] * axis_local[j, 2]
+                        rx = cx - trans[b, t, jl, 0]
+                        ry = cy - trans[b, t, jl, 1]
+                        rz = cz - trans[b, t, jl, 2]
+                        # a . (r x g)
+                        grad[b, t, j] += ax * (ry * gz - rz * gy) + ay * (rz * gx - rx * gz) + az * (rx * gy - ry * gx)
+
+
+if AVAILABLE:
+    _at = numba.njit(inline="always", boundscheck=False)(_at)  # called by its global name: compiled first
+    try:
+        _hinge_jit = numba.njit(cache=True, nogil=True, fastmath={"nsz", "arcp", "contract", "reassoc"},
+                                error_model="numpy", boundscheck=False)(_hinge)
+    except RuntimeError:  # no writable cache location: compile without one
+        _hinge_jit = numba.njit(cache=False, nogil=True, error_model="numpy", boundscheck=False)(_hinge)
+
+
+def clearance_cost(sj: SphereJacobian, x: np.ndarray, points: np.ndarray, margin: float,
+                   grad: bool = True, compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """The hinge term of the cost for poses ``x (B, k, n)`` against ``points (P, 3)``.
+
+    Returns ``cost (B,)`` = ``1/2 sum max(0, margin - sdf)^2`` over every step and moving
+    sphere, its gradient ``(B, k, n)`` (None without ``grad``) and the smallest moving-sphere
+    SDF per seed ``(B,)`` among the pairs evaluated (+inf where every link is farther than the
+    margin, which is all that matters to the hinge). Links whose bounding ball is farther than
+    ``margin`` from every point are skipped: exact for the hinge. ``compiled``: the numba kernel
+    (default where numba is installed) or the numpy path; both give the same numbers."""
+    b, k, n = x.shape
+    cost = np.zeros(b)
+    g = np.zeros((b, k, n)) if grad else None
+    low = np.full(b, np.inf)
+    if len(points) == 0:
+        return cost, g, low
+    rot, trans = sj.robot.forward_kinematics(x)
+    if AVAILABLE if compiled is None else compiled:
+        out = np.zeros((b, k, n))
+        _hinge_jit(np.asarray(rot, np.float64), np.asarray(trans, np.float64), np.ascontiguousarray(points, np.float64),
+                   float(margin), *sj._kernel_args, cost, out, low)
+        return cost, (out if grad else None), low
+    balls = sj.balls(rot, trans)  # (B, k, Lm, 3)
+    d_ball = _dist(balls.reshape(-1, 3), points).min(1).reshape(b, k, -1) - sj.ball_radius
+    near_link = d_ball < margin  # (B, k, Lm)
+    bi, ti, si = np.nonzero(near_link[:, :, sj.sphere_link_pos])  # candidate (seed, step, sphere) triples
+    if bi.size == 0:
+        return cost, g, low
+    c = sj.centres(rot, trans)[bi, ti, si]  # (H, 3)
+    d = _dist(c, points)  # (H, P)
+    j = d.argmin(1)
+    dist = d[np.arange(bi.size), j]
+    sdf = dist - sj.radius[si]
+    np.minimum.at(low, bi, sdf)
+    h = np.maximum(margin - sdf, 0.0)
+    np.add.at(cost, bi, 0.5 * h * h)
+    if grad:
+        act = h > 0
+        if act.any():
+            ba, ta, sa = bi[act], ti[act], si[act]
+            away = (c[act] - points[j[act]]) / np.maximum(dist[act], 1e-9)[:, None]
+            g_c = -h[act, None] * away
+            axes, origins = sj.joint_frames(rot[ba, ta], trans[ba, ta])
+            gq = sj.pullback(g_c, c[act], sa, axes, origins)
+            np.add.at(g, (ba, ta), gq)
+    return cost, g, low
+
+
+def project(x: np.ndarray, q0: np.ndarray, lower: np.ndarray, upper: np.ndarray, vstep: np.ndarray) -> np.ndarray:
+    """``x (B, k, n)`` onto the joint limits, then step by step from ``q0`` onto ``|dq| <= vstep``
+    (``safety.Safety.clamp``'s rule, so what comes out passes the safety stage unchanged)."""
+    out = np.clip(x, lower, upper)
+    prev = np.broadcast_to(np.clip(q0, lower, upper), out[:, 0].shape)
+    for t in range(out.shape[1]):  # sequential by nature: k steps, each vectorised over seeds and joints
+        out[:, t] = prev + np.clip(out[:, t] - prev, -vstep, vstep)
+        prev = out[:, t]
+    return out
+
+
+def precondition(g: np.ndarray) -> np.ndarray:
+    """``A^-1 g`` for the smoothness metric ``A = K^T K`` of a chunk from a fixed start
+    (``A^-1_ij = min(i, j)``, 1-based): a reversed and a forward cumulative sum over steps."""
+    return np.cumsum(np.cumsum(g[:, ::-1], axis=1)[:, ::-1], axis=1)
+
+
+class Refiner:
+    """The refinement stage (module doc). ``ranker`` gives the accept test and the goal slack;
+    ``lower, upper, vmax`` are the safety stage's limits; ``dt`` the command period."""
+
+    def __init__(self, robot, ranker, lower, upper, vmax, dt: float, config: RefineConfig | None = None):
+        self.cfg = config or RefineConfig()
+        self.robot = robot
+        self.ranker = ranker
+        self.sj = SphereJacobian(robot)
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.vstep = np.asarray(vmax, float) * float(dt) * (1.0 - 1e-9)
+        self.dt = float(dt)
+        self.enabled = self.cfg.enabled
+        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, goal, trajectory) of the last win
+        self.wins = 0
+        self.tries = 0
+        self.last: Refined | None = None
+
+    @classmethod
+    def from_config(cls, table: RefineConfig, robot, ranker, lower, upper, vmax, dt: float) -> Refiner:
+        """The configured stage, compiled before the first tick when it is on."""
+        ref = cls(robot, ranker, lower, upper, vmax, dt, table)
+        if ref.enabled:
+            ref.warmup()
+        return ref
+
+    def warmup(self) -> None:
+        """Compile the kernel (or load its cached compilation) now: the first call takes about a
+        second, which must never be a tick's."""
+        x = np.zeros((1, 1, self.robot.n_joints))
+        clearance_cost(self.sj, x, self.sj.centres(*self.robot.forward_kinematics(x[0, 0]))[:1], 0.05)
+
+    @property
+    def margin(self) -> float:
+        return self.ranker.clearance + self.cfg.margin_m
+
+    def forget(self) -> None:
+        """Another stage moved the robot (or it held): the warm start no longer continues it."""
+        self._prev = None
+
+    # -- seeds -------------------------------------------------------------------------------
+    def seeds(self, q0: np.ndarray, goal: np.ndarray, k: int, points: np.ndarray, t: float,
+              cands: np.ndarray | None = None, min_sdf: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
+        """Up to ``seeds`` starting chunks ``(M, k, n)``, projected onto the limits, and their names."""
+        cfg = self.cfg
+        out, names = [], []
+        if self._prev is not None:
+            tp, gp, traj = self._prev
+            j = int(round((t - tp) / self.dt))
+            if 0 < j < len(traj) and np.abs(gp - goal).max() < 1e-9:
+                rest = traj[j:]
+                out.append(np.vstack([rest, np.repeat(rest[-1:], k - len(rest), 0)]))
+                names.append("warm")
+        s = (np.arange(1, k + 1) / k)[:, None]
+        line = q0[None] + s * (goal - q0)[None]
+        out.append(line)
+        names.append("line")
+        if cands is not None and cfg.ranked_seeds > 0 and len(cands):
+            order = np.argsort(-np.asarray(min_sdf)) if min_sdf is not None else np.arange(len(cands))
+            for i in order[: cfg.ranked_seeds]:
+                out.append(np.asarray(cands[i], float))
+                names.append(f"ranked{int(i)}")
+        self._pruned = pts = self.prune(project(np.array(out), q0, self.lower, self.upper, self.vstep), points)
+        room = cfg.seeds - len(out)
+        if room > 0 and cfg.side_m > 0:
+            for i, sd in enumerate(self._sides(q0, line, pts)[:room]):
+                out.append(sd)
+                names.append(f"side{i}")
+        out = project(np.array(out[: cfg.seeds]), q0, self.lower, self.upper, self.vstep)
+        return out, names[: cfg.seeds]
+
+    def _sides(self, q0: np.ndarray, line: np.ndarray, points: np.ndarray) -> list[np.ndarray]:
+        """The line bent to distinct sides of the obstacle nearest its worst step (module doc)."""
+        if len(points) == 0:
+            return []
+        sj = self.sj
+        k = len(line)
+        rot, trans = self.robot.forward_kinematics(line)
+        c = sj.centres(rot, trans)  # (k, S, 3)
+        d_ball = _dist(sj.balls(rot, trans).reshape(-1, 3), points).min(1).reshape(k, -1) - sj.ball_radius
+        ti, si = np.nonzero((d_ball <= d_ball.min() + 0.05)[:, sj.sphere_link_pos])  # the links that come closest
+        d = _dist(c[ti, si], points)
+        near = d.argmin(1)
+        sdf = d[np.arange(len(near)), near] - sj.radius[si]
+        w = int(np.argmin(sdf))
+        t, s, p = int(ti[w]), int(si[w]), points[near[w]]
+        ctr = c[t, s]
+        motion = c[min(t + 1, k - 1), s] - (c[t - 1, s] if t > 0 else sj.centres(*self.robot.forward_kinematics(q0))[s])
+        mn = np.linalg.norm(motion)
+        motion = motion / mn if mn > 1e-9 else np.array([1.0, 0.0, 0.0])
+        out_dir = ctr - p
+        out_dir -= motion * (out_dir @ motion)
+        if np.linalg.norm(out_dir) < 1e-6:  # heading straight at the point: any direction across
+            out_dir = np.cross(motion, [0.0, 0.0, 1.0] if abs(motion[2]) < 0.9 else [1.0, 0.0, 0.0])
+        out_dir /= np.linalg.norm(out_dir)
+        across = np.cross(motion, out_dir)
+        axes, origins = sj.joint_frames(rot[t], trans[t])
+        jac = sj.jacobian(ctr, s, axes, origins)  # (3, n)
+        damp = 1e-3 * np.eye(3)
+        ramp = np.arange(1, k + 1, dtype=float)
+        tw = t + 1
+        bump = np.where(ramp <= tw, np.sin(0.5 * np.pi * ramp / tw) ** 2,
+                        np.cos(0.5 * np.pi * (ramp - tw) / max(k - tw, 1)) ** 2)[:, None]
+        sides = []
+        for direction in (out_dir, across, -across, -out_dir):
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + damp, self.cfg.side_m * direction)
+            sides.append(line + bump * dq[None])
+        return sides
+
+    # -- the optimiser -----------------------------------------------------------------------
+    def optimise(self, x: np.ndarray, q0: np.ndarray, points: np.ndarray, clock: Callable[[], float] = time.perf_counter,  # noqa: E501
+                 t_start: float | None = None) -> tuple[np.ndarray, int, str]:
+        """Refine seeds ``x (B, k, n)`` from ``q0`` against ``points (P, 3)`` -> ``(B, k, n)``,
+        iterations run, and why it stopped."""
+        cfg = self.cfg
+        t_start = clock() if t_start is None else t_start
+        budget = cfg.budget_ms * 1e-3
+        end = x[:, -1].copy()
+        margin = self.margin
+        x = x.copy()
+        it, why = 0, "iterations"
+        live = np.arange(len(x))  # seeds still with a hinge-active pair; a clear one is frozen as it is
+        for it in range(1, cfg.iterations + 1):
+            cost, g_obs, _ = clearance_cost(self.sj, x[live], points, margin)
+            live, g_obs = live[cost > 0], g_obs[cost > 0]
+            if live.size == 0:
+                it -= 1
+                why = "converged"
+                break
+            xl = x[live]
+            prev = np.concatenate([np.broadcast_to(q0, xl[:, :1].shape), xl[:, :-1]], axis=1)
+            vel = xl - prev  # K x - e1 q0
+            g_smooth = vel - np.concatenate([vel[:, 1:], np.zeros_like(vel[:, :1])], axis=1)  # K^T (K x - e1 q0)
+            g = cfg.w_obs * g_obs + g_smooth
+            g[:, -1] += cfg.w_end * (xl[:, -1] - end[live])
+            delta = precondition(g) * (cfg.step / x.shape[1])
+            big = np.abs(delta).max((1, 2), keepdims=True)
+            delta *= np.minimum(1.0, cfg.max_step_rad / np.maximum(big, 1e-12))
+            x[live] = project(xl - delta, q0, self.lower, self.upper, self.vstep)
+            if clock() - t_start >= budget:
+                why = "budget"
+                break
+        return x, it, why
+
+    def refine(self, q0, goal, points, t: float, cands=None, min_sdf=None,
+               clock: Callable[[], float] = time.perf_counter) -> Refined:
+        """Seed, prune, optimise, check with the ranker and choose (module doc)."""
+        t_start = clock()
+        q0 = np.asarray(q0, float)
+        goal = np.asarray(goal, float)
+        points = np.asarray(points, float)
+        k = cands.shape[1] if cands is not None else 15
+        x0, names = self.seeds(q0, goal, k, points, t, cands, min_sdf)
+        pts = self._pruned
+        x, iters, why = self.optimise(x0, q0, pts, clock, t_start)
+        self.tries += 1
+        sdf = self.ranker.min_sdf(x, points)  # the runtime's own accept test, on every refined chunk
+        clear = self.ranker.is_clear(sdf)
+        info = {n: float(v) for n, v in zip(names, sdf)}
+        if not clear.any():
+            self.last = Refined(None, float(sdf.max()), "", 0.0, iters, len(x), 0, why, info)
+            return self.last
+        goal_err = np.linalg.norm(x[:, -1] - goal, axis=1)
+        best = goal_err[clear].min()
+        ok = clear & (goal_err <= best + self.ranker.goal_slack)
+        steps = np.diff(np.concatenate([np.broadcast_to(q0, x[:, :1].shape), x], axis=1), axis=1)
+        length = np.linalg.norm(steps, axis=-1).sum(1)
+        i = int(np.argmin(np.where(ok, length, np.inf)))
+        moved = float(np.abs(x[i] - x0[i]).max())
+        self.last = Refined(x[i], float(sdf[i]), names[i], moved, iters, len(x), int(clear.sum()), why, info)
+        return self.last
+
+    def won(self, t: float, goal, trajectory: np.ndarray) -> None:
+        """The refined chunk was sent: keep it as the next tick's warm start."""
+        self.wins += 1
+        self._prev = (float(t), np.asarray(goal, float).copy(), np.asarray(trajectory, float).copy())
+
+    def prune(self, x: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """The points within ``prune_m`` plus the hinge margin of some seed's swept links: per seed
+        and link, one ball round the link's bounding balls at every step ``(B * Lm)`` balls."""
+        if len(points) == 0:
+            return points
+        rot, trans = self.robot.forward_kinematics(x)
+        balls = self.sj.balls(rot, trans)  # (B, k, Lm, 3)
+        centre = 0.5 * (balls.max(1) + balls.min(1))  # (B, Lm, 3)
+        radius = np.linalg.norm(balls - centre[:, None], axis=-1).max(1) + self.sj.ball_radius  # (B, Lm)
+        d = _dist(points, centre.reshape(-1, 3)) - radius.reshape(-1)
+        return points[d.min(1) < self.cfg.prune_m + self.margin]
+
+    def status(self) -> dict:
+        last = self.last
+        out = {"enabled": self.enabled, "tries": self.tries, "wins": self.wins}
+        if last is not None:
+            out["last"] = {"won": last.trajectory is not None, "seed": last.seed, "moved_rad": round(last.moved_rad, 4),
+                           "min_sdf": round(last.min_sdf, 4), "iterations": last.iterations,
+                           "clear": last.clear, "tried": last.tried, "stopped": last.stopped}
+        return out
+
+
+def _dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distances ``a (A, 3)``, ``b (B, 3) -> (A, B)`` (float64)."""
+    d2 = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * (a @ b.T)
+    return np.sqrt(np.maximum(d2, 0.0))

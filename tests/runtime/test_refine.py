@@ -1,0 +1,223 @@
+"""The refinement stage (issue #27): analytic gradients, limits and clearance of what it returns,
+a dead end it solves, its time budget, and a runtime with ``[refine]`` off that is the runtime
+without the stage."""
+
+import json
+
+import numpy as np
+import pytest
+
+from armor_runtime.cli import main
+from armor_runtime.planning import costkernel
+from armor_runtime.planning.ranker import Ranker, exact_costs
+from armor_runtime.planning.refine import RefineConfig, Refiner, clearance_cost, precondition, project
+
+pytest.importorskip("mujoco")
+
+from armor_train.demo.course import pose, start_pose  # noqa: E402
+
+DT = 1 / 15
+GOAL = pose(left_shoulder_roll=0.9, left_elbow_pitch=-0.6, right_shoulder_pitch=-0.4, right_shoulder_roll=-0.2,
+            right_elbow_pitch=-0.9)
+
+
+def _ball_cloud(centre, radius=0.05, n=200, seed=0):
+    u = np.random.default_rng(seed).standard_normal((n, 3))
+    return np.asarray(centre) + radius * u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+@pytest.fixture(scope="module")
+def scene(robot):
+    """The straight line's left hand passes through the middle of a 5 cm ball (test_recovery's dead end)."""
+    q0 = start_pose()
+    line = q0 + np.linspace(0, 1, 21)[:, None] * (GOAL - q0)
+    return q0, _ball_cloud(robot.hand_positions(line)[10, 0])
+
+
+@pytest.fixture(scope="module")
+def refiner(robot):
+    ranker = Ranker(robot, "auto", clearance_m=0.02)
+    return Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT)
+
+
+def _line(q0, goal, k=15):
+    return q0 + (np.arange(1, k + 1) / k)[:, None] * (goal - q0)
+
+
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=pytest.mark.skipif(
+    not costkernel.AVAILABLE, reason="numba not installed"))])
+def test_the_clearance_gradient_matches_finite_differences(refiner, scene, compiled):
+    q0, pts = scene
+    x = np.stack([_line(q0, GOAL), _line(q0, GOAL) + 0.05])  # (2, 15, 14): both touch the ball
+    cost, grad, low = clearance_cost(refiner.sj, x, pts, 0.05, compiled=compiled)
+    assert (cost > 0).all() and (low < 0).any()
+    fd = np.zeros_like(x)
+    h = 1e-6
+    for idx in np.ndindex(x.shape):
+        xp, xm = x.copy(), x.copy()
+        xp[idx] += h
+        xm[idx] -= h
+        fd[idx] = (clearance_cost(refiner.sj, xp, pts, 0.05, False, compiled)[0][idx[0]]
+                   - clearance_cost(refiner.sj, xm, pts, 0.05, False, compiled)[0][idx[0]]) / (2 * h)
+    assert np.abs(grad).max() > 0.1
+    np.testing.assert_allclose(grad, fd, atol=1e-6 * np.abs(grad).max() + 1e-8)
+    # the moving spheres' smallest SDF is the ranker's (the fixed bodies are far from the ball)
+    _, exact = exact_costs(refiner.robot.sphere_centers(x), refiner.robot.spheres.radius, pts)
+    np.testing.assert_allclose(low, exact, atol=1e-9)
+
+
+def test_the_compiled_and_numpy_paths_agree(refiner, scene):
+    if not costkernel.AVAILABLE:
+        pytest.skip("numba not installed")
+    q0, pts = scene
+    x = refiner.seeds(q0, GOAL, 15, pts, 0.0)[0]
+    a, b = (clearance_cost(refiner.sj, x, pts, 0.05, compiled=c) for c in (False, True))
+    for u, v in zip(a, b):
+        np.testing.assert_allclose(u, v, rtol=1e-9, atol=1e-12)
+
+
+def test_the_preconditioner_is_the_inverse_smoothness_metric():
+    k = 6
+    kmat = np.eye(k) - np.eye(k, k=-1)  # first difference from a fixed start
+    g = np.random.default_rng(1).standard_normal((1, k, 3))
+    np.testing.assert_allclose(precondition(g)[0], np.linalg.solve(kmat.T @ kmat, g[0]), atol=1e-12)
+
+
+def test_projection_keeps_joint_and_velocity_limits(robot):
+    rng = np.random.default_rng(2)
+    q0 = np.zeros(14)
+    x = rng.uniform(-4, 4, (5, 15, 14))
+    vstep = robot.velocity_limit * DT
+    out = project(x, q0, robot.lower, robot.upper, vstep)
+    assert (out >= robot.lower - 1e-12).all() and (out <= robot.upper + 1e-12).all()
+    steps = np.diff(np.concatenate([np.broadcast_to(q0, (5, 1, 14)), out], axis=1), axis=1)
+    assert (np.abs(steps) <= vstep + 1e-12).all()
+
+
+def test_every_raw_candidate_collides_and_the_refined_detour_is_clear(refiner, scene, robot):
+    """The line and the policy-like candidates (the line with small bulges) all pass through the
+    ball; the refined chunk goes round it, keeps the margin by the exact definition and the limits."""
+    q0, pts = scene
+    rng = np.random.default_rng(3)
+    bulge = np.sin(np.pi * np.arange(1, 16) / 15)[None, :, None]
+    cands = _line(q0, GOAL)[None] + bulge * rng.normal(0, 0.02, (6, 1, 14))
+    raw = refiner.ranker.min_sdf(cands, pts)
+    assert (raw <= 0).all()
+    res = refiner.refine(q0, GOAL, pts, 0.0, cands, raw)
+    assert res.trajectory is not None and res.seed.startswith(("side", "line", "ranked"))
+    _, sdf = exact_costs(robot.sphere_centers(res.trajectory)[None], robot.spheres.radius, pts)
+    assert sdf[0] > refiner.ranker.clearance
+    traj = res.trajectory
+    assert (traj >= robot.lower).all() and (traj <= robot.upper).all()
+    steps = np.diff(np.vstack([q0, traj]), axis=0)
+    assert (np.abs(steps) <= robot.velocity_limit * DT).all()
+    # it still heads for the goal: it ends where the line ends, give or take the slack
+    assert np.linalg.norm(traj[-1] - GOAL) <= refiner.ranker.goal_slack + 0.25
+    assert res.moved_rad > 0.01
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_refined_chunk_is_never_within_the_margin_nor_beyond_a_limit(refiner, robot, seed):
+    """Random obstacles on random straight lines: whatever the stage returns keeps every limit and
+    more than ``clearance_m`` from every point; when nothing is clear it returns nothing."""
+    rng = np.random.default_rng(seed)
+    q0 = rng.uniform(robot.lower * 0.5, robot.upper * 0.5)
+    goal = rng.uniform(robot.lower * 0.5, robot.upper * 0.5)
+    hands = robot.hand_positions(_line(q0, goal, 9))
+    pts = np.concatenate([_ball_cloud(hands[rng.integers(2, 7), rng.integers(2)], rng.uniform(0.02, 0.1), 80, s)
+                          for s in range(3)])
+    res = refiner.refine(q0, goal, pts, 0.0)
+    if res.trajectory is None:
+        return
+    traj = res.trajectory
+    _, sdf = exact_costs(robot.sphere_centers(traj)[None], robot.spheres.radius, pts)
+    assert sdf[0] > refiner.ranker.clearance
+    assert (traj >= robot.lower).all() and (traj <= robot.upper).all()
+    assert (np.abs(np.diff(np.vstack([q0, traj]), axis=0)) <= robot.velocity_limit * DT).all()
+
+
+def test_the_stage_stops_within_its_budget_on_a_fake_clock(robot, scene):
+    """Every clock reading advances 1 ms: a 5 ms budget allows a handful of steps, not ``iterations``."""
+    q0, pts = scene
+    ranker = Ranker(robot, "auto", clearance_m=0.02)
+    clock_calls = []
+
+    def clock():
+        clock_calls.append(1)
+        return 1e-3 * len(clock_calls)
+
+    ref = Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT,
+                  RefineConfig(iterations=500, budget_ms=5.0))
+    res = ref.refine(q0, GOAL, pts, 0.0, clock=clock)
+    assert res.stopped == "budget" and 1 <= res.iterations <= 5
+    capped = Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT,
+                     RefineConfig(iterations=3, budget_ms=1000.0)).refine(q0, GOAL, pts, 0.0, clock=lambda: 0.0)
+    assert capped.iterations == 3 and capped.stopped == "iterations"
+
+
+def test_the_warm_start_continues_the_last_refined_chunk(refiner, scene):
+    q0, pts = scene
+    res = refiner.refine(q0, GOAL, pts, 0.0)
+    refiner.won(0.0, GOAL, res.trajectory)
+    x, names = refiner.seeds(res.trajectory[1], GOAL, 15, pts, 2 * DT)
+    assert names[0] == "warm"
+    np.testing.assert_allclose(x[0, :13], project(res.trajectory[None, 2:], res.trajectory[1], refiner.lower,
+                                                   refiner.upper, refiner.vstep)[0])
+    refiner.forget()
+    assert "warm" not in refiner.seeds(q0, GOAL, 15, pts, 0.0)[1]
+
+
+def test_the_runtime_drives_round_the_dead_end_with_refinement(robot, model_path, tof40):
+    """test_recovery's scene (every candidate hits the ball) with ``[refine]`` on and recovery off:
+    the robot reaches the goal without a contact, nothing it sends comes within the margin of its
+    tick's cloud, and status and stage times say refinement did it."""
+    from armor_train.sim.scene import Obstacle, Scene
+    from armor_train.sim.simulator import Simulator
+    from tests.runtime.test_recovery import _drive
+
+    q0 = start_pose()
+    ball = robot.hand_positions(_line(q0, GOAL, 21))[10, 0]
+    sim = Simulator(robot, tof40, exo=False)
+    sim.set_scene(Scene((Obstacle("sphere", tuple(ball), (1.0, 0.0, 0.0, 0.0), (0.05,)),)))
+    rt, log = _drive(sim, robot, model_path, q0, {"enabled": False}, 60, check_clear=True, refine={"enabled": True})
+    assert log["reached"] is not None and log["contacts"] == 0
+    assert "refine" in log["modes"] and rt.refiner.wins >= 1
+    status = rt.status()
+    assert status["refine"]["wins"] == rt.refiner.wins and status["stages"]["refine"]["n"] == 0  # finish() not called
+    assert status["refine"]["last"]["seed"]
+
+
+def test_with_refine_off_the_replay_commands_are_those_of_the_runtime_without_the_stage(recording, model_path,
+                                                                                       tmp_path, capsys,
+                                                                                       monkeypatch):
+    """``[refine] enabled = false`` sends exactly what a runtime with no refiner sends (the code before
+    issue #27), bit for bit, on the replay example; with it on, the dead ends of that replay move."""
+    from armor_runtime.planning import tick
+
+    goal = "-1.0,0,0,0,0,0,0,-1.0,0,0,0,0,0,0"
+    base = f'[planner]\nmodel = "{model_path}"\ncandidates = 8\nlatent_scale = 0.5\n[safety]\nmax_stale_sensors = 2\n'
+
+    def run(name, extra="", strip=False):
+        cfg = tmp_path / f"{name}.toml"
+        cfg.write_text(base + extra)
+        out = tmp_path / f"{name}.jsonl"
+        with monkeypatch.context() as m:
+            if strip:  # the runtime as it was: no refiner at all
+                orig = tick.Runtime.from_config.__func__
+
+                def no_refiner(cls, *a, **kw):
+                    rt = orig(cls, *a, **kw)
+                    rt.refiner = None
+                    return rt
+
+                m.setattr(tick.Runtime, "from_config", classmethod(no_refiner))
+            assert main(["run", "--config", str(cfg), "--replay", str(recording), f"--goal={goal}",
+                         "--commands-out", str(out)]) == 0
+        capsys.readouterr()
+        return out.read_bytes()
+
+    without = run("without", strip=True)
+    off = run("off", "[refine]\nenabled = false\n")
+    assert off == without
+    cmds = [json.loads(x) for x in without.decode().splitlines()]
+    assert len(cmds) >= 20
