@@ -117,7 +117,7 @@ def test_a_wall_closer_than_the_clearance_margin_is_a_dead_end_that_says_so(mode
 
     def tick(margin):
         cfg = config_from_dict({"planner": {"model": str(model_path), "candidates": 6, "latent_scale": 0.5},
-                                "ranker": {"clearance_m": margin}})
+                                "ranker": {"clearance_m": margin}, "refine": {"enabled": False}})  # the hold itself
         return Runtime.from_config(cfg).tick(snap, _history(), GOAL, 10.0, clock=_frozen)
 
     near = tick(0.3)

@@ -41,9 +41,12 @@ def dead_end(robot, tof40):
     return sim, q0
 
 
-def _drive(sim, robot, model_path, q0, recovery: dict, ticks: int, check_clear=False):
+def _drive(sim, robot, model_path, q0, recovery: dict, ticks: int, check_clear=False, refine: dict | None = None):
+    """Drive the runtime through the scene; refinement (issue #27) is off unless ``refine`` says, so
+    the dead end these tests are about stays one (tests/runtime/test_refine.py drives it on)."""
     rt = Runtime.from_config(config_from_dict({"planner": {"model": str(model_path), "candidates": 6,
-                                                           "latent_scale": 0.1}, "recovery": recovery}),
+                                                           "latent_scale": 0.1}, "recovery": recovery,
+                                               "refine": refine or {"enabled": False}}),
                              check_deadline=False)
     hist, last, t_last, q_last = JointHistory(), None, 0.0, q0.copy()
     log = {"contacts": 0, "modes": [], "reached": None, "reasons": []}

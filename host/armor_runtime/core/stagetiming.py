@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-STAGES = ("assemble", "perceive", "infer", "rank", "send", "tick")
+STAGES = ("assemble", "perceive", "infer", "rank", "refine", "send", "tick")  # refine: dead-end ticks only
 _EDGES = np.logspace(-5, 1, 61)  # seconds; bin i holds [edge i-1, edge i)
 
 

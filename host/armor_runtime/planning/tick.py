@@ -4,10 +4,12 @@ A tick takes the newest snapshot, builds the point cloud with each sensor placed
 joint state of its frame, asks the policy for N candidates in one batch, ranks them, shapes
 the winner into the command stream (executor.py: the command continues the previous one
 instead of restarting from rest), applies the safety rules and limits, and sends one
-command. When every candidate collides it holds, and after ``[recovery] after_s`` tries a
+command. When every candidate collides it first refines the candidates and the straight line
+against the cloud (refine.py, ``[refine]``) and sends the shortest refined chunk the ranker's
+own clearance test passes; when none passes it holds, and after ``[recovery] after_s`` tries a
 checked way out (recovery.py). Every stage is timed into a histogram
 (stagetiming.py): ``assemble`` (getting the snapshot), ``perceive``, ``infer``, ``rank``,
-``send``, and the whole ``tick``.
+``refine`` (dead-end ticks only), ``send``, and the whole ``tick``.
 
 :class:`Runtime` is the tick with all I/O outside it (it takes the snapshot, the joint
 history, the goal and a clock), so tests and replays drive it directly.
@@ -35,6 +37,7 @@ from armor_runtime.planning.perception import Perception, PointCloud
 from armor_runtime.planning.policy import PolicyModel
 from armor_runtime.planning.ranker import Ranker, Ranking
 from armor_runtime.planning.recovery import Recovery
+from armor_runtime.planning.refine import Refiner
 from armor_runtime.planning.safety import Safety
 from armor_runtime.planning.sampler import Planner
 from armor_runtime.robot.model import RobotModel
@@ -54,18 +57,19 @@ class TickResult:
     ranking: Ranking | None
     times: dict[str, float]
     candidates: np.ndarray | None = None  # (N, k, 14) the planner's batch (for observers such as the view)
+    refined: np.ndarray | None = None  # (k, 14) the refined chunk sent this tick, if one was (for the view)
 
 
 class Runtime:
     """Everything a tick needs, built once from the configuration.
 
     :meth:`from_config` builds the configured executor and recovery (defaults: ``retime`` and
-    recovery on); constructed directly without them, the runtime sends each winner as it is
-    (``replan``) and only holds in a dead end, as before issue #15."""
+    recovery on, refinement as ``[refine]`` says); constructed directly without them, the runtime
+    sends each winner as it is (``replan``) and only holds in a dead end, as before issue #15."""
 
     def __init__(self, robot: RobotModel, perception: Perception, planner: Planner, ranker: Ranker,
                  safety: Safety, deadline_s: float, check_deadline: bool = True, executor: Executor | None = None,
-                 recovery: Recovery | None = None):
+                 recovery: Recovery | None = None, refiner: Refiner | None = None):
         self.robot = robot
         self.perception = perception
         self.planner = planner
@@ -82,7 +86,8 @@ class Runtime:
         self.last_hold_reason = ""
         self.executor = executor or Executor("replan", self.dt, safety.vmax, planner.chunk)
         self.recovery = recovery or Recovery(planner, ranker, robot, safety.lower, safety.upper, enabled=False)
-        self.mode = "plan"  # "plan", "hold" or "recovery:<strategy>" for the last command
+        self.refiner = refiner  # None or disabled: a dead end holds (then recovery), as before issue #27
+        self.mode = "plan"  # "plan", "refine", "hold" or "recovery:<strategy>" for the last command
 
     @classmethod
     def from_config(cls, cfg: RuntimeConfig, check_deadline: bool = True) -> Runtime:
@@ -103,8 +108,10 @@ class Runtime:
         safety = Safety.from_config(cfg.safety, robot)
         executor = Executor.from_config(cfg.executor, 1.0 / planner.rate_hz, safety.vmax, planner.chunk)
         recovery = Recovery.from_config(cfg.recovery, planner, ranker, robot, safety.lower, safety.upper)
+        refiner = Refiner.from_config(cfg.refine, robot, ranker, safety.lower, safety.upper, safety.vmax,
+                                      1.0 / planner.rate_hz)
         return cls(robot, Perception.from_config(cfg.perception, robot, const), planner, ranker, safety,
-                   cfg.deadline_s, check_deadline, executor, recovery)
+                   cfg.deadline_s, check_deadline, executor, recovery, refiner)
 
     def _hold(self, t_plan: float, q_now, reason: str) -> Command:
         """A hold command (counted where it is sent: a tick replaces a dead end's hold by a deadline hold)."""
@@ -131,7 +138,7 @@ class Runtime:
         q_now = history.latest
         age = now - history.latest_time if q_now is not None else float("inf")
         problem = self.safety.input_problem(q_now, age, goal, snap.n_stale)
-        cloud = ranking = cands = None
+        cloud = ranking = cands = refined = None
         if problem is None:
             cloud = self.perception.cloud(snap, history.at(snap.frame_time), q_now)
             t1 = clock()
@@ -140,7 +147,13 @@ class Runtime:
             ranking = self.ranker.rank(cands, cloud.points, goal)
             t3 = clock()
             times.update(perceive=t1 - t0, infer=t2 - t1, rank=t3 - t2)
-            if ranking.winner is None:
+            refiner = self.refiner if self.refiner is not None and self.refiner.enabled else None
+            if ranking.winner is None and refiner is not None:
+                refined = self._refine(snap, goal, q_now, cloud, cands, ranking, clock)
+                times["refine"] = clock() - t3
+            if ranking.winner is None and refined is not None:
+                cmd = self._move(refined, -1, snap.t, q_now, cloud, "refine")
+            elif ranking.winner is None:
                 cmd = self._dead_end(snap, history, goal, q_now, cloud, cands, ranking)
             else:
                 way = self.recovery.continuing(q_now, np.asarray(goal, float), snap, cloud.points)
@@ -160,7 +173,25 @@ class Runtime:
             self.holds += 1
         else:
             self.last_hold_reason = ""
-        return TickResult(cmd, cloud, ranking, times, cands)
+        if self.refiner is not None and self.mode != "refine":
+            self.refiner.forget()  # the warm start continues only a refined chunk that was sent
+        return TickResult(cmd, cloud, ranking, times, cands, refined if self.mode == "refine" else None)
+
+    def _refine(self, snap: Snapshot, goal, q_now, cloud: PointCloud, cands, ranking, clock) -> np.ndarray | None:
+        """Every candidate collides: refine them and the straight line (refine.py); the chunk to
+        send, clear by the ranker's own test, or None (then the dead end goes on as before)."""
+        ref = self.refiner
+        res = ref.refine(q_now, np.asarray(goal, float), cloud.points, snap.t, cands, ranking.min_sdf, clock)
+        if res.trajectory is None:
+            if self.mode == "refine":
+                log.info("refine: no refined chunk clear (%d seeds, closest SDF %+.3f m)", res.tried, res.min_sdf)
+            return None
+        if self.mode != "refine":
+            log.info("refine: %s seed won (moved %.3f rad, SDF %+.3f m, %d of %d clear, %d iterations)",
+                     res.seed, res.moved_rad, res.min_sdf, res.clear, res.tried, res.iterations)
+        self.recovery.clear()  # moving again: a later dead end waits its after_s afresh
+        ref.won(snap.t, goal, res.trajectory)
+        return res.trajectory
 
     def _move(self, chunk: np.ndarray, candidate: int, t_plan: float, q_now, cloud: PointCloud, mode: str) -> Command:
         """Shape ``chunk`` into the command stream, re-check what the executor made of it, clamp, send."""
@@ -201,5 +232,6 @@ class Runtime:
                 "mode": self.mode, "executor": self.executor.kind, "executor_fallbacks": self.executor.fallbacks,
                 "recovery": {"enabled": rec.enabled, "active": rec.active, "dead_ends": rec.episodes,
                              "ticks_by_strategy": dict(rec.uses)},
+                "refine": self.refiner.status() if self.refiner is not None else {"enabled": False},
                 "ranker": self.ranker.kind, "providers": self.planner.policy.providers,
                 "stages": self.times.to_json()}

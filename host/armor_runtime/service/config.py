@@ -28,12 +28,13 @@ from armor_runtime.planning.executor import ExecutorConfig
 from armor_runtime.planning.perception import PerceptionConfig
 from armor_runtime.planning.ranker import RankerConfig
 from armor_runtime.planning.recovery import RecoveryConfig
+from armor_runtime.planning.refine import RefineConfig
 from armor_runtime.planning.safety import SafetyConfig
 from armor_runtime.planning.sampler import PlannerConfig
 
 __all__ = ["ExecutorConfig", "IngestConfig", "InterfaceConfig", "LoopConfig", "PerceptionConfig", "PlannerConfig",
-           "RankerConfig", "RecoveryConfig", "RobotConfig", "RuntimeConfig", "SafetyConfig", "config_from_dict",
-           "load_config", "parse_endpoint"]
+           "RankerConfig", "RecoveryConfig", "RefineConfig", "RobotConfig", "RuntimeConfig", "SafetyConfig",
+           "config_from_dict", "load_config", "parse_endpoint"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,7 @@ class RuntimeConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     interface: InterfaceConfig = field(default_factory=InterfaceConfig)
     path: str = ""
