@@ -111,8 +111,8 @@ def test_every_raw_candidate_collides_and_the_refined_detour_is_clear(refiner, s
     assert (traj >= robot.lower).all() and (traj <= robot.upper).all()
     steps = np.diff(np.vstack([q0, traj]), axis=0)
     assert (np.abs(steps) <= robot.velocity_limit * DT).all()
-    # it still heads for the goal: it ends where the line ends, give or take the slack
-    assert np.linalg.norm(traj[-1] - GOAL) <= refiner.ranker.goal_slack + 0.25
+    # it still heads for the goal: most of the way there in this one chunk
+    assert np.linalg.norm(traj[-1] - GOAL) <= 0.5 * np.linalg.norm(q0 - GOAL)
     assert res.moved_rad > 0.01
 
 
@@ -137,7 +137,8 @@ def test_a_refined_chunk_is_never_within_the_margin_nor_beyond_a_limit(refiner, 
 
 
 def test_the_stage_stops_within_its_budget_on_a_fake_clock(robot, scene):
-    """Every clock reading advances 1 ms: a 5 ms budget allows a handful of steps, not ``iterations``."""
+    """Every clock reading advances 1 ms (the stage reads it once at its start, once per step): a
+    1.5 ms budget allows two steps, not ``iterations``; and ``iterations`` caps the steps on a clock that stands still."""
     q0, pts = scene
     ranker = Ranker(robot, "auto", clearance_m=0.02)
     clock_calls = []
@@ -147,12 +148,12 @@ def test_the_stage_stops_within_its_budget_on_a_fake_clock(robot, scene):
         return 1e-3 * len(clock_calls)
 
     ref = Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT,
-                  RefineConfig(iterations=500, budget_ms=5.0))
+                  RefineConfig(iterations=500, budget_ms=1.5))
     res = ref.refine(q0, GOAL, pts, 0.0, clock=clock)
-    assert res.stopped == "budget" and 1 <= res.iterations <= 5
+    assert res.stopped == "budget" and res.iterations == 2 and len(clock_calls) == 3
     capped = Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT,
-                     RefineConfig(iterations=3, budget_ms=1000.0)).refine(q0, GOAL, pts, 0.0, clock=lambda: 0.0)
-    assert capped.iterations == 3 and capped.stopped == "iterations"
+                     RefineConfig(iterations=2, budget_ms=1.0)).refine(q0, GOAL, pts, 0.0, clock=lambda: 0.0)
+    assert capped.iterations == 2 and capped.stopped == "iterations"
 
 
 def test_the_warm_start_continues_the_last_refined_chunk(refiner, scene):

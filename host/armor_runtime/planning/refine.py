@@ -8,7 +8,9 @@ cuRobo's sphere-SDF trajectory optimisation, Sundaralingam et al. 2023). This st
 otherwise, so a tick with a clear winner costs nothing more and commands are unchanged.
 
 **Seeds** (at most ``[refine] seeds``): the previous tick's refined chunk shifted to now (warm
-start: a detour keeps going the way it went), the straight joint-space line to the goal (the
+start: a detour keeps going the way it went), while the robot holds the previous tick's
+``carried`` closest unfinished seeds as they were (a loaded machine gives a tick a few
+iterations; a hold's ticks then add up), the straight joint-space line to the goal (the
 honest baseline: in the prototype it won every open-loop move), the best ``ranked_seeds``
 policy candidates (largest smallest SDF), and the line bent to distinct *sides* of the nearest
 obstacle: at the line's worst step, the sphere closest to the cloud is pushed ``side_m`` along
@@ -56,12 +58,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armor_runtime.core.settings import setting
-from armor_runtime.planning.costkernel import AVAILABLE
+from armor_runtime.planning.costkernel import AVAILABLE, point_sdf
 
 if AVAILABLE:  # optional, as for the ranker's kernel: the numpy path below is the fallback
     import numba
 
 log = logging.getLogger("armor.control.refine")
+
+_CARRY_RAD = 0.02  # carried seeds go on only from (about) the pose they started at: a hold
 
 
 @dataclass(frozen=True)
@@ -69,8 +73,9 @@ class RefineConfig:
     """``[refine]`` of the runtime configuration (docs/runtime.md, "Refinement")."""
 
     enabled: bool = True
-    seeds: int = setting(6, ge=1, le=32)  # seeds refined per dead-end tick (warm start, line, ranked, sides)
+    seeds: int = setting(8, ge=1, le=32)  # seeds refined per dead-end tick (warm, carried, line, ranked, sides)
     ranked_seeds: int = setting(1, ge=0, le=32)  # of them, the policy's best candidates
+    carried: int = setting(2, ge=0, le=32)  # a tick with nothing clear hands on its closest this many
     iterations: int = setting(40, ge=1, le=1000)  # at most this many steps per tick
     budget_ms: float = setting(20.0, gt=0, le=1000)  # and stop once this much of the tick is spent
     margin_m: float = setting(0.03, ge=0, le=0.5)  # the hinge acts this far beyond [ranker] clearance_m
@@ -78,8 +83,8 @@ class RefineConfig:
     w_obs: float = setting(400.0, ge=0, le=1e6)  # weight of the clearance hinge
     w_end: float = setting(0.2, ge=0, le=1e6)  # weight of staying at the seed's end (goal progress)
     step: float = setting(0.5, gt=0, le=10)  # preconditioned gradient step
-    max_step_rad: float = setting(0.1, gt=0, le=1)  # per iteration, per joint
-    prune_m: float = setting(0.3, ge=0, le=5)  # points farther than this from every seed's spheres are dropped
+    max_step_rad: float = setting(0.15, gt=0, le=1)  # per iteration, per joint
+    prune_m: float = setting(0.1, ge=0, le=5)  # points farther than this from every seed's spheres are dropped
 
 
 @dataclass
@@ -195,15 +200,42 @@ def _hinge(rot, trans, points, margin, link_start, sph_link, sph_local, sph_radi
     nl = ball_link.shape[0]
     nj = joint_link.shape[0]
     near = np.empty(npts, np.int64)
+    swept = np.empty(npts, np.int64)
+    bc = np.empty((nk, 3))
     for b in range(nb):
-        for t in range(nk):
-            for li in range(nl):
-                lk = ball_link[li]
-                bx, by, bz = _at(rot, trans, b, t, lk, ball_local[li, 0], ball_local[li, 1], ball_local[li, 2])
-                reach = margin + ball_radius[li]
-                reach2 = reach * reach
+        for li in range(nl):
+            lk = ball_link[li]
+            # the link's ball at every step, and one ball round all of them: the points it keeps are
+            # the only ones any step of this seed's link can reach (most of the cloud is settled here)
+            for t in range(nk):
+                bc[t, 0], bc[t, 1], bc[t, 2] = _at(rot, trans, b, t, lk, ball_local[li, 0], ball_local[li, 1],
+                                                   ball_local[li, 2])
+            mx, my, mz = 0.0, 0.0, 0.0
+            for t in range(nk):
+                mx += bc[t, 0] / nk
+                my += bc[t, 1] / nk
+                mz += bc[t, 2] / nk
+            spread = 0.0
+            for t in range(nk):
+                spread = max(spread, np.sqrt((bc[t, 0] - mx) ** 2 + (bc[t, 1] - my) ** 2 + (bc[t, 2] - mz) ** 2))
+            reach = margin + ball_radius[li]
+            sw2 = (reach + spread) ** 2
+            ns = 0
+            for p in range(npts):
+                dx = points[p, 0] - mx
+                dy = points[p, 1] - my
+                dz = points[p, 2] - mz
+                if dx * dx + dy * dy + dz * dz < sw2:
+                    swept[ns] = p
+                    ns += 1
+            if ns == 0:
+                continue
+            reach2 = reach * reach
+            for t in range(nk):
+                bx, by, bz = bc[t, 0], bc[t, 1], bc[t, 2]
                 nn = 0  # the points within the hinge's reach of this link's ball: all its spheres can see
-                for p in range(npts):
+                for q in range(ns):
+                    p = swept[q]
                     dx = points[p, 0] - bx
                     dy = points[p, 1] - by
                     dz = points[p, 2] - bz
@@ -341,6 +373,7 @@ class Refiner:
         self.dt = float(dt)
         self.enabled = self.cfg.enabled
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, goal, trajectory) of the last win
+        self._carry: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (q0, goal, (C, k, n)) unfinished
         self.wins = 0
         self.tries = 0
         self.last: Refined | None = None
@@ -380,6 +413,11 @@ class Refiner:
                 rest = traj[j:]
                 out.append(np.vstack([rest, np.repeat(rest[-1:], k - len(rest), 0)]))
                 names.append("warm")
+        if self._carry is not None:  # a hold since: the last tick's unfinished seeds go on from where they were
+            qc, gc, trajs = self._carry
+            if np.abs(qc - q0).max() <= _CARRY_RAD and np.abs(gc - goal).max() < 1e-9 and trajs.shape[1] == k:
+                out += list(trajs)
+                names += [f"carried{i}" for i in range(len(trajs))]
         s = (np.arange(1, k + 1) / k)[:, None]
         line = q0[None] + s * (goal - q0)[None]
         out.append(line)
@@ -406,13 +444,12 @@ class Refiner:
         k = len(line)
         rot, trans = self.robot.forward_kinematics(line)
         c = sj.centres(rot, trans)  # (k, S, 3)
-        d_ball = _dist(sj.balls(rot, trans).reshape(-1, 3), points).min(1).reshape(k, -1) - sj.ball_radius
-        ti, si = np.nonzero((d_ball <= d_ball.min() + 0.05)[:, sj.sphere_link_pos])  # the links that come closest
-        d = _dist(c[ti, si], points)
-        near = d.argmin(1)
-        sdf = d[np.arange(len(near)), near] - sj.radius[si]
-        w = int(np.argmin(sdf))
-        t, s, p = int(ti[w]), int(si[w]), points[near[w]]
+        none = np.zeros(len(points))  # points as zero-radius spheres: point_sdf gives each centre its nearest point
+        d_ball = point_sdf(sj.balls(rot, trans).reshape(-1, 3), points, none).reshape(k, -1) - sj.ball_radius
+        t = int(np.argmin(d_ball.min(1)))  # the worst step, by the links' bounding balls
+        si = np.flatnonzero((d_ball[t] <= d_ball[t].min() + 0.02)[sj.sphere_link_pos])  # its closest links' spheres
+        s = int(si[np.argmin(point_sdf(c[t, si], points, none) - sj.radius[si])])
+        p = points[np.argmin(((points - c[t, s]) ** 2).sum(1))]
         ctr = c[t, s]
         motion = c[min(t + 1, k - 1), s] - (c[t - 1, s] if t > 0 else sj.centres(*self.robot.forward_kinematics(q0))[s])
         mn = np.linalg.norm(motion)
@@ -487,14 +524,22 @@ class Refiner:
         clear = self.ranker.is_clear(sdf)
         info = {n: float(v) for n, v in zip(names, sdf)}
         if not clear.any():
+            # the robot holds: the closest seeds carry their progress to the next tick (a loaded
+            # machine may give each tick a few iterations only; several ticks then add up)
+            best = np.argsort(-sdf)[: self.cfg.carried]
+            self._carry = (q0.copy(), goal.copy(), x[best].copy()) if self.cfg.carried else None
             self.last = Refined(None, float(sdf.max()), "", 0.0, iters, len(x), 0, why, info)
             return self.last
+        self._carry = None
         goal_err = np.linalg.norm(x[:, -1] - goal, axis=1)
         best = goal_err[clear].min()
         ok = clear & (goal_err <= best + self.ranker.goal_slack)
         steps = np.diff(np.concatenate([np.broadcast_to(q0, x[:, :1].shape), x], axis=1), axis=1)
         length = np.linalg.norm(steps, axis=-1).sum(1)
-        i = int(np.argmin(np.where(ok, length, np.inf)))
+        # chunks the optimiser finished (the whole margin kept) before ones it left between the
+        # ranker's clearance and the margin: within a few cm the self-filter hides an obstacle
+        roomy = sdf >= self.margin
+        i = int(np.argmin(np.where(ok, length + np.where(roomy, 0.0, 1e3), np.inf)))
         moved = float(np.abs(x[i] - x0[i]).max())
         self.last = Refined(x[i], float(sdf[i]), names[i], moved, iters, len(x), int(clear.sum()), why, info)
         return self.last
@@ -513,8 +558,7 @@ class Refiner:
         balls = self.sj.balls(rot, trans)  # (B, k, Lm, 3)
         centre = 0.5 * (balls.max(1) + balls.min(1))  # (B, Lm, 3)
         radius = np.linalg.norm(balls - centre[:, None], axis=-1).max(1) + self.sj.ball_radius  # (B, Lm)
-        d = _dist(points, centre.reshape(-1, 3)) - radius.reshape(-1)
-        return points[d.min(1) < self.cfg.prune_m + self.margin]
+        return points[point_sdf(points, centre.reshape(-1, 3), radius.reshape(-1)) < self.cfg.prune_m + self.margin]
 
     def status(self) -> dict:
         last = self.last

@@ -334,7 +334,7 @@ def run_demo(cfg: DemoConfig) -> DemoResult:
         "model": str(runtime.planner.policy.path), "model_version": info.version, "model_hash": info.hash,
         "model_data": info.data, "candidates": cfg.candidates,
         "executor": rstat["executor"], "executor_fallbacks": rstat["executor_fallbacks"],
-        "recovery": rstat["recovery"],
+        "recovery": rstat["recovery"], "refine": rstat["refine"],
         "hold_share": sum(hold_kinds.values()) / ticks if ticks else None,  # share of the ticks that held
         "hold_share_target": HOLD_SHARE_TARGET,
         "goals_missed": [g.name for g in goal_results if not g.reached] + [g.name for g in goals[len(goal_results):]],
