@@ -138,7 +138,8 @@ def test_a_refined_chunk_is_never_within_the_margin_nor_beyond_a_limit(refiner, 
 
 def test_the_stage_stops_within_its_budget_on_a_fake_clock(robot, scene):
     """Every clock reading advances 1 ms (the stage reads it once at its start, once per step): a
-    1.5 ms budget allows two steps, not ``iterations``; and ``iterations`` caps the steps on a clock that stands still."""
+    1.5 ms budget allows two steps, not ``iterations``; and ``iterations`` caps the steps on a
+    clock that stands still."""
     q0, pts = scene
     ranker = Ranker(robot, "auto", clearance_m=0.02)
     clock_calls = []
