@@ -4,6 +4,10 @@ With the shipped model (host/armor_runtime/models/armor_small.onnx) when it exis
 then an untrained `small` policy exported through the real pipeline (armor_train), which
 costs the same to run. The snapshot is a room at 0.8-2.5 m seen by all 40 sensors.
 
+Refinement (issue #27, ``[refine]``): the same room with a blob of points round every candidate's
+hands half-way, so that every candidate collides and each tick refines the configured seeds; budget
+p99 < 50 ms at N = 32 with the refinement's share printed.
+
 Budgets: the whole tick under one sensor period (66 ms) at N = 32 on this CPU, p99 included
 (issue #15); candidate overhead N = 32 over N = 1 well under the paper's 4.8x (240 ms over
 50 ms, RTX 4090). Run with the ranker the runtime picks (``auto``: the compiled kernel where
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +80,7 @@ def main() -> None:
         for path, what in _models(Path(tmp)):
             print(f"model: {what}")
             _ticks(path, snap, hist, goal)
+            refine_ticks(path, snap, hist, goal)  # refinement (#27), section at the end of this file
             view_overhead(path, snap, hist, goal)  # live view (#20), section at the end of this file
 
 
@@ -172,3 +178,48 @@ def view_overhead(path: Path, snap: Snapshot, hist: JointHistory, goal: np.ndarr
                   f"{stats[name]['offered']}; logging thread CPU {stats[name]['cpu_ms_per_frame']:.1f} ms/frame "
                   f"({stats[name]['cpu_ms_per_frame'] * 10 / 1e3:.1%} of a core at the default 10 frames/s)")
 # ---- end of the live view section ------------------------------------------------------------------
+
+
+# ---- refinement on a dead end (issue #27, planning/refine.py) ------------------------------------
+# The room above plus a blob of points round every candidate's hands half-way through its chunk
+# (6 points at 2 cm each), added to the cloud perception makes: every candidate of N = 32 collides,
+# so every tick ranks them, then refines the configured seeds ([refine] defaults) and sends the winner.
+
+REFINE_BUDGET_S = 0.050  # issue #27: the whole tick, p99, N = 32 ranked and the seeds refined
+
+
+def refine_ticks(path: Path, snap: Snapshot, hist: JointHistory, goal: np.ndarray) -> None:
+    from dataclasses import replace
+
+    rt = Runtime.from_config(config_from_dict({"planner": {"model": str(path), "candidates": 32}}),
+                             check_deadline=False)
+    res = rt.tick(snap, hist, goal, now=10.0)
+    mid = rt.robot.hand_positions(res.candidates[:, 7]).reshape(-1, 3)  # (64, 3): every candidate's hands
+    u = np.random.default_rng(1).standard_normal((len(mid) * 6, 3))
+    blob = np.repeat(mid, 6, 0) + 0.02 * u / np.linalg.norm(u, axis=1, keepdims=True)
+    cloud = rt.perception.cloud
+
+    def with_blob(*a, **kw):
+        c = cloud(*a, **kw)
+        return replace(c, points=np.vstack([c.points, blob]),
+                       sensor=np.concatenate([c.sensor, np.zeros(len(blob), int)]))
+
+    rt.perception.cloud = with_blob
+    res = rt.tick(snap, hist, goal, now=10.0)
+    ticks, share, wins = [], [], 0
+    for _ in range(60):
+        rt.refiner.forget()  # every tick from scratch: no warm start from the last one
+        t0 = time.perf_counter()
+        res = rt.tick(snap, hist, goal, now=10.0)
+        total = time.perf_counter() - t0
+        ticks.append(total)
+        share.append(res.times.get("refine", 0.0) / total)
+        wins += rt.mode == "refine"
+    times = np.array(ticks)
+    report(f"tick N=32 dead end + refine ({len(res.cloud)} points, {rt.refiner.cfg.seeds} seeds)", times,
+           REFINE_BUDGET_S)
+    last = rt.refiner.last
+    print(f"    p99 {np.percentile(times, 99) * 1e3:.1f} ms (target < {REFINE_BUDGET_S * 1e3:.0f}); refine share "
+          f"median {np.median(share) * 100:.0f} %; refined chunk won {wins} of {len(ticks)} ticks "
+          f"(last: seed {last.seed or '-'}, {last.iterations} iterations, stopped by {last.stopped}); "
+          f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
