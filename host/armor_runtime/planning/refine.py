@@ -33,9 +33,11 @@ sums), so a push at one waypoint moves its neighbours with it; each step is capp
 velocity limits (``safety.Safety.clamp``'s rule), so every iterate is a command the safety
 stage would pass unchanged.
 
-**Pruning**: only points within ``prune_m`` of some seed's swept spheres are kept (once per
-tick), and per iteration a link's spheres are evaluated only where the link's bounding ball
-comes within the hinge margin of a point (an exact bound: the others have zero hinge cost).
+**Pruning**: only points within ``prune_m`` of some seed's swept links are kept (once per
+tick), one per ``voxel_m`` voxel (the optimiser's view only: the accept test sees the whole
+cloud); in the compiled pass each seed's link keeps the points its swept ball can reach, and
+per step a link's spheres are evaluated only where its bounding ball comes within the hinge
+margin of a point (an exact bound: the others have zero hinge cost).
 
 **Acceptance** is the runtime's own: every refined chunk goes through ``Ranker.min_sdf`` and
 ``Ranker.is_clear`` on the exact trajectory, never a threshold of this module. Among clear
@@ -85,6 +87,7 @@ class RefineConfig:
     step: float = setting(0.5, gt=0, le=10)  # preconditioned gradient step
     max_step_rad: float = setting(0.15, gt=0, le=1)  # per iteration, per joint
     prune_m: float = setting(0.1, ge=0, le=5)  # points farther than this from every seed's spheres are dropped
+    voxel_m: float = setting(0.03, ge=0, le=0.5)  # the optimiser sees one point per voxel this size (0: all)
 
 
 @dataclass
@@ -558,7 +561,12 @@ class Refiner:
         balls = self.sj.balls(rot, trans)  # (B, k, Lm, 3)
         centre = 0.5 * (balls.max(1) + balls.min(1))  # (B, Lm, 3)
         radius = np.linalg.norm(balls - centre[:, None], axis=-1).max(1) + self.sj.ball_radius  # (B, Lm)
-        return points[point_sdf(points, centre.reshape(-1, 3), radius.reshape(-1)) < self.cfg.prune_m + self.margin]
+        kept = points[point_sdf(points, centre.reshape(-1, 3), radius.reshape(-1)) < self.cfg.prune_m + self.margin]
+        if self.cfg.voxel_m > 0 and len(kept):  # one point per voxel: the memory's 2 cm voxels and
+            # overlapping zones give several points per few cm, which cost the optimiser and add no direction
+            _, first = np.unique(np.floor(kept / self.cfg.voxel_m).astype(np.int64), axis=0, return_index=True)
+            kept = kept[np.sort(first)]
+        return kept
 
     def status(self) -> dict:
         last = self.last
