@@ -134,8 +134,8 @@ def test_stage_times_and_hold_reasons_are_logged(replay_rrd, reference):
     d, _, _ = replay_rrd
     seen, _ = reference
     planned = [s for s in seen if s["points"] is not None]
-    stages = d["/timing/stages_ms"]["Scalars:scalars"]  # assemble, perceive, infer, rank, send, tick
-    assert len(stages) == len(seen) and all(len(v) == 6 for v in stages)
+    stages = d["/timing/stages_ms"]["Scalars:scalars"]  # assemble, perceive, infer, rank, refine, send, tick
+    assert len(stages) == len(seen) and all(len(v) == 7 for v in stages)
     infer = [v[2] for v in stages]
     want = [s["times"].get("infer", float("nan")) * 1e3 for s in seen]
     np.testing.assert_allclose(infer, want, rtol=1e-6)  # replays tick on a zero clock: 0 ms, nan in a hold
@@ -188,3 +188,31 @@ def test_a_command_shorter_than_the_candidates_is_drawn(robot, tof40, tmp_path):
     d = read_rrd(tmp_path / "short.rrd")
     assert [len(p) for p in d["/world/plan/chosen"]["LineStrips3D:strips"][0]] == [11, 11]
     assert len(d["/world/plan/candidates"]["LineStrips3D:strips"][0]) == 16
+
+
+def test_a_refined_chunk_is_drawn_apart_and_only_when_one_was_sent(robot, tof40, tmp_path):
+    """Issue #27: the refined chunk a dead-end tick sent is drawn at world/plan/refined (both
+    hands, from the current pose); a tick without one clears it."""
+    import rerun as rr
+
+    from armor_runtime.core.command import Command
+    from armor_runtime.core.snapshot import Snapshot
+    from armor_runtime.view import ViewFrame
+    from armor_runtime.view.rerun_sink import RerunSink
+
+    rec = rr.RecordingStream("armor-test")
+    rec.save(str(tmp_path / "refined.rrd"))
+    sink = RerunSink(rec, robot, tof40)
+    snap = Snapshot(1.0, np.zeros((40, 64), np.float32), np.zeros((40, 64), bool), np.full(40, 0.95),
+                    np.full(40, 0.05), np.zeros(40, bool))
+    cmd = Command(1, 1.0, 1 / 15, np.full((15, 14), 0.1), np.zeros((15, 14)), False, "", -1, False)
+    refined = np.linspace(0, 0.2, 15)[:, None] * np.ones(14)
+    sink(ViewFrame(1, snap, np.zeros(14), np.zeros(14), None, None, np.zeros((8, 15, 14)), cmd, {"tick": 0.01},
+                   refined=refined))
+    sink(ViewFrame(2, snap, np.zeros(14), np.zeros(14), None, None, np.zeros((8, 15, 14)), cmd, {"tick": 0.01}))
+    rec.flush()
+    rec.disconnect()
+    strips = read_rrd(tmp_path / "refined.rrd")["/world/plan/refined"]["LineStrips3D:strips"]
+    assert [len(p) for p in strips[0]] == [16, 16]
+    np.testing.assert_allclose(strips[0][0][-1], robot.hand_positions(refined[-1])[0], atol=1e-6)
+    assert len(strips[-1]) == 0

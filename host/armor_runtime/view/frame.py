@@ -32,6 +32,7 @@ class ViewFrame:
     times: dict = field(default_factory=dict)  # stage -> seconds
     latency_s: float = float("nan")  # command sent minus the median frame time of the fresh sensors
     faults: np.ndarray | None = None  # (M,) bool: the board reports the sensor in fault
+    refined: np.ndarray | None = None  # (k, 14) the refined chunk the tick sent (planning/refine.py), if any
 
 
 def sensor_states(snap: Snapshot, faults: np.ndarray | None = None) -> np.ndarray:

@@ -69,7 +69,8 @@ class ViewPublisher:
         # offline (block), no host clock relates to the snapshot's: the latency is its age at assembly
         lat = latency_s(snap, snap.t if self.block else now)
         frame = ViewFrame(self.offered, snap, q_now, goal, result.cloud, result.ranking,
-                          getattr(result, "candidates", None), result.command, times, lat)
+                          getattr(result, "candidates", None), result.command, times, lat,
+                          refined=getattr(result, "refined", None))
         self.offer(frame)
 
     def offer(self, frame: ViewFrame) -> None:

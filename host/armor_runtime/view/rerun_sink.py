@@ -8,9 +8,10 @@ Entity tree (all 3D in the robot base frame ``torso_link``, z up):
 - ``world/cloud/points`` (coloured by sensor, the frustum labels say which) and
   ``world/cloud/self_filtered`` (grey: points the self-filter removed as the robot's body);
 - ``world/plan/candidates`` (both hands' paths of each of the N candidates, grey, dark red when
-  the ranker found it colliding), ``world/plan/chosen`` (green), ``world/plan/goal`` (gold);
+  the ranker found it colliding), ``world/plan/chosen`` (green), ``world/plan/refined`` (cyan:
+  the refined chunk a dead-end tick sent, issue #27), ``world/plan/goal`` (gold);
 - ``sensors/depth``: the depth images as one mosaic, 8 tiles a row in sensor order;
-- ``timing/stages_ms`` (one series per stage: assemble, perceive, infer, rank, send, tick),
+- ``timing/stages_ms`` (one series per stage: assemble, perceive, infer, rank, refine, send, tick),
   ``latency/sensor_to_command_ms``, ``clearance/chosen_min_sdf_m`` (the chosen candidate's
   smallest SDF; the best one's while holding), ``status/hold`` (1 while holding),
   ``status/sensors`` (stale and faulty sensor counts) and ``status/log`` (each change of hold
@@ -43,8 +44,10 @@ STATE_COLORS = np.array([[60, 180, 75], [245, 130, 48], [230, 25, 75]], np.uint8
 MOVING = (74, 120, 181, 110)
 HOLDING = (214, 39, 40, 130)
 SELF_COLOR = (150, 150, 150, 160)
-STAGES = ("assemble", "perceive", "infer", "rank", "send", "tick")
-STAGE_COLORS = [(128, 128, 128), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (0, 0, 0)]
+STAGES = ("assemble", "perceive", "infer", "rank", "refine", "send", "tick")
+STAGE_COLORS = [(128, 128, 128), (60, 180, 75), (0, 130, 200), (245, 130, 48), (0, 190, 190), (145, 30, 180),
+                (0, 0, 0)]
+REFINED = (0, 190, 190)  # the refined chunk (issue #27): cyan, under the chosen (green) command
 
 
 def import_rerun():
@@ -180,6 +183,12 @@ class RerunSink:
                                                          radii=0.008))
         else:
             rec.log("world/plan/chosen", rr.LineStrips3D(np.zeros((0, 2, 3))))
+        refined = getattr(f, "refined", None)  # the refined chunk itself, before the executor shaped it
+        if refined is not None and f.q is not None:
+            rec.log("world/plan/refined", rr.LineStrips3D(hand_paths(self.robot, f.q, refined), colors=REFINED,
+                                                          radii=0.006))
+        else:
+            rec.log("world/plan/refined", rr.LineStrips3D(np.zeros((0, 2, 3))))
         r = f.ranking
         if r is not None and len(r.min_sdf):
             sdf = float(r.min_sdf[r.winner]) if r.winner is not None else float(np.max(r.min_sdf))
