@@ -16,7 +16,7 @@ from armor_runtime.planning.policy import DEFAULT_MODEL  # noqa: E402
 from armor_runtime.planning.tick import Runtime  # noqa: E402
 from armor_train.cli import main  # noqa: E402
 from armor_train.evaluation.families import FAMILIES  # noqa: E402
-from armor_train.evaluation.methods import METHODS, NAMES, runtime_config, snapshot  # noqa: E402
+from armor_train.evaluation.methods import METHODS, NAMES, PERCEIVING, runtime_config, snapshot  # noqa: E402
 from armor_train.evaluation.metrics import speed_ratio  # noqa: E402
 from armor_train.evaluation.report import plot, write_report  # noqa: E402
 from armor_train.evaluation.runner import EvalConfig, build_methods, evaluate  # noqa: E402
@@ -44,8 +44,7 @@ def test_every_method_rig_family_and_mode_ran(result):
     for f in fams:
         for mode in ("open", "closed"):
             got = {(rig, m) for (ff, rig, m, md) in result.cells if ff == f and md == mode}
-            assert got == {(r, m) for r in ("ego", "exo") for m in ("armor", "act", "blind", "rrt")} | {
-                ("-", "straight"), ("-", "hold")}
+            assert got == {(r, m) for r in ("ego", "exo") for m in PERCEIVING} | {("-", "straight"), ("-", "hold")}
             assert all(c.n == 1 for (ff, _, _, md), c in result.cells.items() if ff == f and md == mode)
 
 
@@ -105,6 +104,25 @@ def test_the_evaluation_calls_the_runtimes_tick(robot, tmp_path, model_path):
 
     default_kind = Ranker(robot).kind  # the runtime's default ("auto": the compiled kernel where numba is)
     assert rt.planner.candidates == 32 and rt.ranker.kind == default_kind and k == 15
+    assert not rt.refiner.enabled  # the paper's row: refinement is its own row (issue #27)
+
+
+def test_the_refinement_rows_are_the_tick_with_refine_on_and_the_line_for_the_policy(robot, model_path):
+    """Issue #27: "ARMOR-Policy + refinement" is the runtime with [refine] on; "straight line +
+    refinement" the same with the straight line to the goal as its one candidate and no policy
+    in its recovery."""
+    sim = Simulator(robot=robot, exo=False)
+    cfg = EvalConfig(data=None, models={"ego": model_path}, rigs=("ego",), methods=("armor_refine", "straight_refine"),
+                     sequences=1)
+    methods, _, k, _ = build_methods(cfg, robot, sim)
+    ar, sr = methods["ego", "armor_refine"].runtime, methods["ego", "straight_refine"].runtime
+    assert ar.refiner.enabled and sr.refiner.enabled and ar.planner.candidates == 32
+    q, goal = np.zeros(14), np.full(14, 0.3)
+    line = sr.planner.plan(q, goal, None)
+    assert line.shape == (1, k, 14)
+    np.testing.assert_allclose(line[0, -1], goal)
+    np.testing.assert_allclose(np.diff(line[0], axis=0), np.broadcast_to((goal - q) / k, (k - 1, 14)))
+    assert sr.recovery.strategies == ("retreat",)
 
 
 def test_report_has_every_row_and_the_papers_comparisons(result, tmp_path):
@@ -114,7 +132,7 @@ def test_report_has_every_row_and_the_papers_comparisons(result, tmp_path):
     for paper in ("-63.7 %", "+78.7 %", "-31.6 %", "+16.9 %", "26x less", "-19.4 %", "arXiv:2412.00396"):
         assert paper in text
     rows = re.findall(r"^\| (ego|exo|-) \| ([^|]+) \| (\d+) \| \d+ \(", text, flags=re.M)
-    assert len(rows) == 2 * 6 * 10  # modes x families x (4 perceiving methods x 2 rigs + 2 baselines)
+    assert len(rows) == 2 * 6 * 14  # modes x families x (6 perceiving methods x 2 rigs + 2 baselines)
     assert {m.strip() for _, m, _ in rows} == {NAMES[m] for m in METHODS}
     assert "Contacts by robot part" in text and "collision-free success" in text
     assert (tmp_path / "results" / "results_open.png").stat().st_size > 10_000

@@ -10,6 +10,12 @@ runs through the same executor and the same limits:
   ``Runtime.from_config`` from the runtime's default configuration (only the model, the
   rig's constellation and N differ), including its ranker, the collision hold and
   ``Safety.clamp``. Whatever executor the runtime grows is inherited.
+- ``armor_refine`` (ARMOR-Policy + refinement) is the same tick with ``[refine]`` on (issue #27:
+  a dead end refines the candidates and the straight line against the cloud); the paper's
+  three policy rows above run with it off, so they stay the methods the paper measured.
+  ``straight_refine`` (straight line + refinement) is that tick with the policy replaced by the
+  joint-space line to the goal (one candidate; recovery's policy-free ``retreat`` only): the
+  optimiser without the policy, the honest baseline for what the policy adds.
 - ``rrt`` (OMPL RRT-Connect on the perceived cloud), ``straight`` (joint-space line to the
   goal) and ``hold`` produce a trajectory that is time-scaled to the URDF velocity limits
   (so it takes as long as it must; it is scored on that time) and then goes through the
@@ -37,14 +43,15 @@ from armor_runtime.planning.safety import Safety
 from armor_runtime.planning.tick import Runtime
 from armor_runtime.robot.model import RobotModel
 from armor_runtime.sensors.constellation import Constellation
-from armor_runtime.service.config import PlannerConfig, RobotConfig, RuntimeConfig
+from armor_runtime.service.config import PlannerConfig, RecoveryConfig, RefineConfig, RobotConfig, RuntimeConfig
 
-METHODS = ("armor", "act", "blind", "rrt", "straight", "hold")
-PERCEIVING = ("armor", "act", "blind", "rrt")  # run once per rig; the others once, rig "none"
-POLICY_METHODS = ("armor", "act", "blind")
+METHODS = ("armor", "armor_refine", "act", "blind", "rrt", "straight", "straight_refine", "hold")
+PERCEIVING = ("armor", "armor_refine", "act", "blind", "rrt", "straight_refine")  # once per rig; others once
+POLICY_METHODS = ("armor", "armor_refine", "act", "blind", "straight_refine")  # built on a runtime (a model)
 RIGS = ("ego", "exo")
 NAMES = {"armor": "ARMOR-Policy (N ranked)", "act": "ACT-Depth (N = 1)", "blind": "ACT-Depth blind",
-         "rrt": "RRT-Connect (OMPL)", "straight": "straight line", "hold": "hold"}
+         "rrt": "RRT-Connect (OMPL)", "straight": "straight line", "hold": "hold",
+         "armor_refine": "ARMOR-Policy + refinement", "straight_refine": "straight line + refinement"}
 
 
 @dataclass(frozen=True)
@@ -77,14 +84,17 @@ def blinded(snap: Snapshot) -> Snapshot:
     return dataclasses.replace(snap, depth_m=np.zeros_like(snap.depth_m), valid=np.zeros_like(snap.valid))
 
 
-def runtime_config(model: Path, constellation: Path | None, candidates: int) -> RuntimeConfig:
-    """The runtime's defaults (``deploy/armor.toml``) with only the model, the rig and N set."""
+def runtime_config(model: Path, constellation: Path | None, candidates: int, refine: bool = False,
+                   recovery: RecoveryConfig | None = None) -> RuntimeConfig:
+    """The runtime's defaults (``deploy/armor.toml``) with only the model, the rig and N set, and
+    ``[refine]`` on only where asked (the paper's rows run without it)."""
     return RuntimeConfig(robot=RobotConfig(constellation=str(constellation or "")),
-                         planner=PlannerConfig(model=str(model), candidates=candidates))
+                         planner=PlannerConfig(model=str(model), candidates=candidates),
+                         refine=RefineConfig(enabled=refine), recovery=recovery or RecoveryConfig())
 
 
 def build_runtime(model: Path, constellation: Path | None, candidates: int,
-                  image_size: tuple[int, int] | None = None) -> Runtime:
+                  image_size: tuple[int, int] | None = None, refine: bool = False, line: bool = False) -> Runtime:
     """``Runtime.from_config`` on :func:`runtime_config`.
 
     The tick's deadline check is off: this shared machine's timing is not the robot's, and a
@@ -92,12 +102,34 @@ def build_runtime(model: Path, constellation: Path | None, candidates: int,
     For the cameras, perception gets the rig at the policy's image size (the images are
     downsampled before the policy and the point cloud see them).
     """
-    cfg = runtime_config(model, constellation, candidates)
+    recovery = RecoveryConfig(strategies=("retreat",)) if line else None  # no policy: its policy-free way out
+    cfg = runtime_config(model, constellation, candidates, refine, recovery)
     rt = Runtime.from_config(cfg, check_deadline=False)
+    if line:  # the policy's candidates replaced by the straight line to the goal (straight line + refinement)
+        rt.planner = LinePlanner(rt.planner)
     if image_size is not None:
         rt.perception = Perception.from_config(cfg.perception, rt.robot,
                                                policy_constellation(rt.perception.constellation, image_size))
     return rt
+
+
+class LinePlanner:
+    """A planner whose one candidate is the joint-space straight line from the current pose to the
+    goal over one chunk (the free-motion expert's), for "straight line + refinement"; the rest of
+    the planner (chunk, rate, the loaded model's metadata) is the wrapped one's."""
+
+    candidates = 1
+
+    def __init__(self, planner):
+        self._planner = planner
+
+    def __getattr__(self, name):
+        return getattr(self._planner, name)
+
+    def plan(self, qpos: np.ndarray, goal: np.ndarray, snap: Snapshot) -> np.ndarray:
+        k = self._planner.chunk
+        q = np.asarray(qpos, float)
+        return (q + (np.arange(1, k + 1) / k)[:, None] * (np.asarray(goal, float) - q))[None]
 
 
 def default_safety(robot: RobotModel) -> Safety:

@@ -167,7 +167,9 @@ def build_methods(cfg: EvalConfig, robot: RobotModel, sim: Simulator) -> tuple[d
         if any(m in POLICY_METHODS for m in cfg.methods):
             for m in POLICY_METHODS:
                 if m in cfg.methods:
-                    rt = build_runtime(cfg.models[rig], cons, cfg.candidates if m == "armor" else 1, image)
+                    n = cfg.candidates if m in ("armor", "armor_refine") else 1
+                    rt = build_runtime(cfg.models[rig], cons, n, image, refine=m.endswith("_refine"),
+                                       line=m == "straight_refine")
                     methods[rig, m] = RuntimeMethod(rt, blind=m == "blind")
                     k, rate = rt.planner.chunk, rt.planner.rate_hz
             pol = rt.planner.policy
