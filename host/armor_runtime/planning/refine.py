@@ -191,6 +191,20 @@ def _at(rot, trans, b, t, lk, x, y, z):
             trans[b, t, lk, 2] + r[2, 0] * x + r[2, 1] * y + r[2, 2] * z)
 
 
+def _gather(points, idx, n, x, y, z, r2, out):
+    """Of the points ``idx[:n]``, those closer than ``sqrt(r2)`` to ``(x, y, z)`` into ``out``; their count."""
+    m = 0
+    for q in range(n):
+        p = idx[q]
+        dx = points[p, 0] - x
+        dy = points[p, 1] - y
+        dz = points[p, 2] - z
+        if dx * dx + dy * dy + dz * dz < r2:
+            out[m] = p
+            m += 1
+    return m
+
+
 def _hinge(rot, trans, points, margin, link_start, sph_link, sph_local, sph_radius, sph_anc, ball_link, ball_local,
            ball_radius, joint_link, axis_local, cost, grad, low):
     """The compiled body of :func:`clearance_cost` (same arguments as its numpy path, spheres sorted
@@ -204,6 +218,7 @@ def _hinge(rot, trans, points, margin, link_start, sph_link, sph_local, sph_radi
     nj = joint_link.shape[0]
     near = np.empty(npts, np.int64)
     swept = np.empty(npts, np.int64)
+    every = np.arange(npts)
     bc = np.empty((nk, 3))
     for b in range(nb):
         for li in range(nl):
@@ -223,28 +238,13 @@ def _hinge(rot, trans, points, margin, link_start, sph_link, sph_local, sph_radi
                 spread = max(spread, np.sqrt((bc[t, 0] - mx) ** 2 + (bc[t, 1] - my) ** 2 + (bc[t, 2] - mz) ** 2))
             reach = margin + ball_radius[li]
             sw2 = (reach + spread) ** 2
-            ns = 0
-            for p in range(npts):
-                dx = points[p, 0] - mx
-                dy = points[p, 1] - my
-                dz = points[p, 2] - mz
-                if dx * dx + dy * dy + dz * dz < sw2:
-                    swept[ns] = p
-                    ns += 1
+            ns = _gather(points, every, npts, mx, my, mz, sw2, swept)
             if ns == 0:
                 continue
             reach2 = reach * reach
             for t in range(nk):
-                bx, by, bz = bc[t, 0], bc[t, 1], bc[t, 2]
-                nn = 0  # the points within the hinge's reach of this link's ball: all its spheres can see
-                for q in range(ns):
-                    p = swept[q]
-                    dx = points[p, 0] - bx
-                    dy = points[p, 1] - by
-                    dz = points[p, 2] - bz
-                    if dx * dx + dy * dy + dz * dz < reach2:
-                        near[nn] = p
-                        nn += 1
+                # the points within the hinge's reach of this link's ball: all its spheres can see
+                nn = _gather(points, swept, ns, bc[t, 0], bc[t, 1], bc[t, 2], reach2, near)
                 if nn == 0:
                     continue
                 for s in range(link_start[li], link_start[li + 1]):
@@ -289,7 +289,8 @@ def _hinge(rot, trans, points, margin, link_start, sph_link, sph_local, sph_radi
 
 
 if AVAILABLE:
-    _at = numba.njit(inline="always", boundscheck=False)(_at)  # called by its global name: compiled first
+    _at = numba.njit(inline="always", boundscheck=False)(_at)  # called by their global names: compiled first
+    _gather = numba.njit(inline="always", boundscheck=False)(_gather)
     try:
         _hinge_jit = numba.njit(cache=True, nogil=True, fastmath={"nsz", "arcp", "contract", "reassoc"},
                                 error_model="numpy", boundscheck=False)(_hinge)
