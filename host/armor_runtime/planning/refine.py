@@ -13,10 +13,10 @@ start: a detour keeps going the way it went), while the robot holds the previous
 iterations; a hold's ticks then add up), the straight joint-space line to the goal (the
 honest baseline: in the prototype it won every open-loop move), the best ``ranked_seeds``
 policy candidates (largest smallest SDF), and the line bent to distinct *sides* of the nearest
-obstacle: at the line's worst step, the sphere closest to the cloud is pushed ``side_m`` along
-two directions across its motion (away from the nearest point, and across both), each mapped
-to joints by the damped pseudo-inverse of that sphere's Jacobian, faded in and out along the
-chunk. A single seed falls into the local minimum of the obstacle's middle; seeds on distinct
+obstacle: at the line's worst step, the sphere closest to the cloud is pushed ``side_m`` four
+ways across its motion (away from its nearest point, towards it, and across both ways), each
+mapped to joints by the damped pseudo-inverse of that sphere's Jacobian, faded in and out along
+the chunk. A single seed falls into the local minimum of the obstacle's middle; seeds on distinct
 sides do not.
 
 **Cost** per seed ``X (k, n)`` from the fixed ``q0``: ``w_obs / 2 * sum_{t,s} max(0, m - sdf_ts)^2``
@@ -42,7 +42,9 @@ margin of a point (an exact bound: the others have zero hinge cost).
 **Acceptance** is the runtime's own: every refined chunk goes through ``Ranker.min_sdf`` and
 ``Ranker.is_clear`` on the exact trajectory, never a threshold of this module. Among clear
 ones the stage keeps those whose final goal error is within ``[ranker] goal_slack_rad`` of the
-best, then takes the *shortest* joint-space path (not the lowest sum of 1/SDF, which favours
+best, prefers those that kept the whole hinge margin (a chunk left between the ranker's 2 cm
+and the margin lets the self-filter hide the obstacle it passes: it touched a post in the
+offline loop), then takes the *shortest* joint-space path (not the lowest sum of 1/SDF, which favours
 detours that veer into space the sensors have not seen: the prototype's lesson (b)). When none
 is clear the tick goes on exactly as without this stage (hold, then recovery).
 
@@ -52,7 +54,6 @@ or when ``budget_ms`` has passed on the clock the tick passes in (tests give a f
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -64,8 +65,6 @@ from armor_runtime.planning.costkernel import AVAILABLE, point_sdf
 
 if AVAILABLE:  # optional, as for the ranker's kernel: the numpy path below is the fallback
     import numba
-
-log = logging.getLogger("armor.control.refine")
 
 _CARRY_RAD = 0.02  # carried seeds go on only from (about) the pose they started at: a hold
 
