@@ -223,3 +223,25 @@ def test_with_refine_off_the_replay_commands_are_those_of_the_runtime_without_th
     assert off == without
     cmds = [json.loads(x) for x in without.decode().splitlines()]
     assert len(cmds) >= 20
+
+
+def test_the_choice_prefers_a_chunk_through_space_the_sensors_saw_empty(scene, robot):
+    """Several clear detours round the ball (a goal slack that keeps them all): marking where the
+    first choice's left hand goes mid-chunk as never seen empty moves the choice to another
+    (perception's seen_free says what the sensors saw empty; ``unseen_rad`` weighs it against
+    path length)."""
+    q0, pts = scene
+    ranker = Ranker(robot, "auto", goal_slack=1.0, clearance_m=0.02)
+    ref = Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT, RefineConfig(unseen_rad=5.0))
+    first = ref.refine(q0, GOAL, pts, 0.0, clock=lambda: 0.0)
+    assert first.trajectory is not None and first.clear >= 2
+    path = robot.hand_positions(first.trajectory)[4:11, 0]  # the left hand, mid-chunk (the detour)
+
+    def seen(p):  # empty space everywhere except along the first choice's detour
+        return np.sqrt(((p[:, None] - path[None]) ** 2).sum(-1)).min(1) > 0.03
+
+    assert ref.refine(q0, GOAL, pts, 0.0, clock=lambda: 0.0, seen=lambda p: np.ones(len(p), bool)).seed == first.seed
+    other = ref.refine(q0, GOAL, pts, 0.0, clock=lambda: 0.0, seen=seen)
+    assert other.trajectory is not None and other.seed != first.seed
+    assert seen(robot.hand_positions(other.trajectory)[4:11, 0]).mean() > seen(path).mean()
+    assert ref.ranker.is_clear(ref.ranker.min_sdf(other.trajectory[None], pts))[0]

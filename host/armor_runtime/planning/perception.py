@@ -141,8 +141,20 @@ class Perception:
             near = sdf <= self.memory_near
             n_memory = int(near.sum())
             pts, ids = np.concatenate([pts, extra[near]]), np.concatenate([ids, extra_ids[near]])
+        self._view = (depth, keep, obstacle, r, t)  # this frame's zones and poses, for seen_free
         return PointCloud(pts, ids, n_zones, len(self_pts), int(snap.stale.sum()), float(snap.t), self_pts,
                           n_memory)
+
+    def seen_free(self, points: np.ndarray) -> np.ndarray | None:
+        """``(K, 3) -> (K,)`` bool: some fresh zone of the last frame measured beyond the point along
+        its ray (the memory's "seen through" test), i.e. the sensors saw that space empty; None
+        without the memory (its zone grid makes the test) or before a frame. Refinement prefers
+        chunks through such space (refine.py): the ego cloud shows an obstacle's near face only."""
+        view = getattr(self, "_view", None)
+        if self.memory is None or view is None or not len(points):
+            return None
+        depth, keep, obstacle, r, t = view
+        return self.memory._view(np.asarray(points, float), depth, keep, obstacle, r, t)[0]
 
     def _body_sdf(self, pts: np.ndarray, centers: np.ndarray) -> np.ndarray:
         """``(P,)`` each point's distance to the robot's sphere model with sphere centres ``centers``."""

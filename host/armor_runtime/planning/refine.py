@@ -44,8 +44,11 @@ margin of a point (an exact bound: the others have zero hinge cost).
 ones the stage keeps those whose final goal error is within ``[ranker] goal_slack_rad`` of the
 best, prefers those that kept the whole hinge margin (a chunk left between the ranker's 2 cm
 and the margin lets the self-filter hide the obstacle it passes: it touched a post in the
-offline loop), then takes the *shortest* joint-space path (not the lowest sum of 1/SDF, which favours
-detours that veer into space the sensors have not seen: the prototype's lesson (b)). When none
+offline loop), then takes the *shortest* joint-space path, each chunk counted ``unseen_rad``
+longer times the share of its hand positions no sensor saw empty (perception's
+``seen_free``: the ego cloud shows an obstacle's near face, and a hand going where nothing
+was seen meets the rest of it). Not the lowest sum of 1/SDF, which favours detours that veer
+into space the sensors have not seen (the prototype's lesson (b)). When none
 is clear the tick goes on exactly as without this stage (hold, then recovery).
 
 **Time**: the loop stops after ``iterations``, or when no seed has a hinge-active pair left,
@@ -87,6 +90,8 @@ class RefineConfig:
     max_step_rad: float = setting(0.15, gt=0, le=1)  # per iteration, per joint
     prune_m: float = setting(0.1, ge=0, le=5)  # points farther than this from every seed's spheres are dropped
     voxel_m: float = setting(0.03, ge=0, le=0.5)  # the optimiser sees one point per voxel this size (0: all)
+    # choosing: a chunk whose hands pass only through space no sensor saw empty counts this much longer
+    unseen_rad: float = setting(0.5, ge=0, le=100)
 
 
 @dataclass
@@ -512,7 +517,7 @@ class Refiner:
         return x, it, why
 
     def refine(self, q0, goal, points, t: float, cands=None, min_sdf=None,
-               clock: Callable[[], float] = time.perf_counter) -> Refined:
+               clock: Callable[[], float] = time.perf_counter, seen=None) -> Refined:
         """Seed, prune, optimise, check with the ranker and choose (module doc)."""
         t_start = clock()
         q0 = np.asarray(q0, float)
@@ -542,10 +547,22 @@ class Refiner:
         # chunks the optimiser finished (the whole margin kept) before ones it left between the
         # ranker's clearance and the margin: within a few cm the self-filter hides an obstacle
         roomy = sdf >= self.margin
-        i = int(np.argmin(np.where(ok, length + np.where(roomy, 0.0, 1e3), np.inf)))
+        score = length + np.where(roomy, 0.0, 1e3) + self.cfg.unseen_rad * self._unseen(x, seen)
+        i = int(np.argmin(np.where(ok, score, np.inf)))
         moved = float(np.abs(x[i] - x0[i]).max())
         self.last = Refined(x[i], float(sdf[i]), names[i], moved, iters, len(x), int(clear.sum()), why, info)
         return self.last
+
+    def _unseen(self, x: np.ndarray, seen) -> np.ndarray:
+        """``(B,)`` the share of each chunk's hand positions ``(B, k, 2)`` that no sensor saw empty
+        (``seen``: points -> bool, perception's ``seen_free``); zeros without one."""
+        if seen is None or self.cfg.unseen_rad == 0:
+            return np.zeros(len(x))
+        hands = self.robot.hand_positions(x)  # (B, k, 2, 3)
+        free = seen(hands.reshape(-1, 3))
+        if free is None:
+            return np.zeros(len(x))
+        return 1.0 - np.asarray(free, float).reshape(len(x), -1).mean(1)
 
     def won(self, t: float, goal, trajectory: np.ndarray) -> None:
         """The refined chunk was sent: keep it as the next tick's warm start."""

@@ -181,7 +181,8 @@ class Runtime:
         """Every candidate collides: refine them and the straight line (refine.py); the chunk to
         send, clear by the ranker's own test, or None (then the dead end goes on as before)."""
         ref = self.refiner
-        res = ref.refine(q_now, np.asarray(goal, float), cloud.points, snap.t, cands, ranking.min_sdf, clock)
+        res = ref.refine(q_now, np.asarray(goal, float), cloud.points, snap.t, cands, ranking.min_sdf, clock,
+                         seen=self.perception.seen_free)
         if res.trajectory is None:
             if self.mode == "refine":
                 log.info("refine: no refined chunk clear (%d seeds, closest SDF %+.3f m)", res.tried, res.min_sdf)
