@@ -65,6 +65,7 @@ import numpy as np
 
 from armor_runtime.core.settings import setting
 from armor_runtime.planning.costkernel import AVAILABLE, point_sdf
+from armor_runtime.robot.clearance import is_clear
 
 if AVAILABLE:  # optional, as for the ranker's kernel: the numpy path below is the fallback
     import numba
@@ -546,7 +547,7 @@ class Refiner:
         length = np.linalg.norm(steps, axis=-1).sum(1)
         # chunks the optimiser finished (the whole margin kept) before ones it left between the
         # ranker's clearance and the margin: within a few cm the self-filter hides an obstacle
-        roomy = sdf >= self.margin
+        roomy = is_clear(sdf, self.margin)  # clear by the refiner's wider margin too (robot/clearance.py)
         score = length + np.where(roomy, 0.0, 1e3) + self.cfg.unseen_rad * self._unseen(x, seen)
         i = int(np.argmin(np.where(ok, score, np.inf)))
         moved = float(np.abs(x[i] - x0[i]).max())
