@@ -11,6 +11,8 @@ candidates, and it runs in well under a millisecond, so loop tests measure the l
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 
@@ -18,6 +20,13 @@ from armor_runtime.core.contract import DIGEST_KEY, PolicyMetadata, content_dige
 from armor_runtime.robot.model import ARM_JOINTS, RobotModel
 from armor_runtime.sensors.constellation import load_constellation
 from armor_runtime.sensors.fingerprint import content_hash
+
+# A suite started in the background of a non-interactive shell (`make test &`, nohup, some CI
+# runners) inherits SIGINT ignored, and so would every CLI it starts: the Ctrl-C tests would then
+# test nothing but the ignore. The commands are meant to meet Ctrl-C as from a terminal, so the
+# suite takes Python's own handler back (its children then start with the default action).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 CHUNK = 15
 LATENT = 4
