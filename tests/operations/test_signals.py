@@ -110,7 +110,12 @@ def test_record_finishes_the_file(sig, code, word, tmp_path, pty_board_class, tw
     out = tmp_path / "r.mcap"
     try:
         proc = popen_cli("armor", "record", out, "--ports", a.link, b.link, "--constellation", two_boards.path)
-        wait_for(lambda: a.sent[1] >= 15 and b.sent[0] >= 15, what="the boards to stream")
+        # events at the recorder, not the boards' own pace: both ports opened and asked for HELLO
+        # (a loaded machine once took longer to start the recorder than the boards took to send 15
+        # frames, and board 7 was "not found"), then 15 more frames from each
+        wait_for(lambda: a.requests >= 1 and b.requests >= 1, timeout=120, what="the recorder to open both ports")
+        since = a.sent[1], b.sent[0]
+        wait_for(lambda: a.sent[1] >= since[0] + 15 and b.sent[0] >= since[1] + 15, what="the boards to stream")
         stdout, err = _stop(proc, sig)
     finally:
         a.close()
