@@ -321,7 +321,7 @@ def run(out: str | Path, count: int, run_seed: int, config: DatagenConfig, shard
             else:
                 ctx = mp.get_context("spawn" if os.name == "nt" else "forkserver")
                 init = (config.to_json(), True, os.getpid())
-                with ctx.Pool(workers, initializer=_init_worker, initargs=init) as pool:
+                with _start_pool(ctx, workers, init) as pool:
                     for b in pool.imap(_make_block, jobs):
                         require_free(path, _disk_need(b))
                         writer.append(b)
@@ -438,7 +438,7 @@ class _exo_pool:
             _init_worker(cfg)
         else:
             ctx = mp.get_context("spawn" if os.name == "nt" else "forkserver")
-            self._pool = ctx.Pool(self.workers, initializer=_init_worker, initargs=(cfg, True, os.getpid()))
+            self._pool = _start_pool(ctx, self.workers, (cfg, True, os.getpid()))
 
     def __call__(self, jobs):
         return map(_exo_block, jobs) if self._pool is None else self._pool.imap(_exo_block, jobs)
@@ -447,6 +447,20 @@ class _exo_pool:
         if self._pool is not None:
             self._pool.terminate()
             self._pool.join()
+
+
+def _start_pool(ctx, workers: int, initargs: tuple):
+    """A worker pool whose workers never see Ctrl-C, not even while they start: the parent ignores
+    SIGINT while the pool (and the fork server, on first use) comes up, so they inherit the
+    disposition. A worker interrupted while importing numpy printed a fork-server traceback; the
+    parent stops the pool itself."""
+    main = _main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        return ctx.Pool(workers, initializer=_init_worker, initargs=initargs)
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
 
 
 def _terminate(signum, frame):

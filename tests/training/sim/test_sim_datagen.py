@@ -287,7 +287,7 @@ def test_sigterm_and_ctrl_c_stop_cleanly_and_the_run_resumes(tmp_path):
         t0 = time.monotonic()
         while not shard.exists() and p.poll() is None and time.monotonic() - t0 < 120:
             time.sleep(0.1)  # the shard exists once the run has started (and handles the signals)
-        time.sleep(1)
+        time.sleep(2)
         stop(p)
         out, err = p.communicate(timeout=60)
         if p.returncode == 0:  # finished before the signal on a fast machine: nothing to interrupt
