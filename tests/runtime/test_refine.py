@@ -245,3 +245,71 @@ def test_the_choice_prefers_a_chunk_through_space_the_sensors_saw_empty(scene, r
     assert other.trajectory is not None and other.seed != first.seed
     assert seen(robot.hand_positions(other.trajectory)[4:11, 0]).mean() > seen(path).mean()
     assert ref.ranker.is_clear(ref.ranker.min_sdf(other.trajectory[None], pts))[0]
+
+
+@pytest.mark.skipif(not costkernel.AVAILABLE, reason="numba not installed")
+def test_the_compiled_forward_kinematics_is_the_robots_own(robot):
+    """The refiner's compiled FK gives the link poses of ``RobotModel.forward_kinematics``, for any
+    batch shape, and a kept buffer changes nothing but where the result lives."""
+    q = np.random.default_rng(5).uniform(robot.lower, robot.upper, (3, 7, robot.n_joints))
+    rot, trans = robot.forward_kinematics(q)
+    bufs: dict = {}
+    for _ in range(2):
+        r2, t2 = costkernel.forward_kinematics(robot, q, robot.fk_tables(), bufs)
+        np.testing.assert_allclose(r2, rot, atol=1e-12)
+        np.testing.assert_allclose(t2, trans, atol=1e-12)
+    assert len(bufs) == 1
+
+
+def test_the_pullback_through_the_driven_poses_is_their_chain_rule():
+    """``driven_adjoint`` is the transpose of ``driven`` (q_now fixed): for a linear function of the
+    driven poses, its gradient at the chunk's steps matches finite differences."""
+    from armor_runtime.robot.clearance import driven, driven_adjoint
+
+    rng = np.random.default_rng(2)
+    q_now, chunk = rng.normal(size=4), rng.normal(size=(2, 5, 4))
+    for sub in (1, 2, 3):
+        w = rng.normal(size=driven(q_now, chunk, sub).shape)  # f(x) = sum w * driven(x)
+
+        def f(x, w=w, sub=sub):
+            return float((w * driven(q_now, x, sub)).sum())
+
+        fd = np.zeros_like(chunk)
+        for idx in np.ndindex(chunk.shape):
+            xp, xm = chunk.copy(), chunk.copy()
+            xp[idx] += 1e-6
+            xm[idx] -= 1e-6
+            fd[idx] = (f(xp) - f(xm)) / 2e-6
+        np.testing.assert_allclose(driven_adjoint(w, sub), fd, atol=1e-6)
+
+
+def test_converged_seeds_are_clear_between_their_steps_too(robot):
+    """The hinge covers the poses the accept test checks (the steps densified from q0): a seed the
+    optimiser calls converged passes the ranker's rule on the same points, even where a fast
+    joint's step would carry the hand across the ball between two steps (as it did past the
+    demo's posts when only the steps were scored)."""
+    ranker = Ranker(robot, "auto", clearance_m=0.02)
+    ref = Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT,
+                  RefineConfig(iterations=400, budget_ms=1000, voxel_m=0.0))
+    q0 = start_pose()
+    k = 5  # few, long steps: a whole move in five commands
+    line = q0 + (np.arange(1, k + 1) / k)[:, None] * (GOAL - q0)
+    fine = q0 + np.linspace(0, 1, 41)[:, None] * (GOAL - q0)
+    pts = _ball_cloud(robot.hand_positions(fine)[2, 0], 0.04)  # between q0 and the line's first step
+    assert ranker.min_sdf(line[None], pts, q0)[0] <= 0
+    x, _, why = ref.optimise(line[None], q0, pts, goal=GOAL)
+    assert why == "converged"
+    assert ranker.is_clear(ranker.min_sdf(x, pts, q0))[0]
+
+
+def test_the_hinge_margin_fades_out_near_the_goal(refiner):
+    """Far from the goal the hinge keeps ``[ranker] clearance_m + margin_m``; at the goal only the
+    ranker's clearance, so a goal a few centimetres from an obstacle can be reached; 0 turns it off."""
+    goal = np.zeros(14)
+    poses = np.stack([goal + 1.0, goal + 0.05, goal])
+    m = refiner.margins(poses, goal)
+    c, extra = refiner.ranker.clearance, refiner.cfg.margin_m
+    assert m[0] == pytest.approx(c + extra) and m[2] == pytest.approx(c) and c < m[1] < c + extra
+    flat = Refiner(refiner.robot, refiner.ranker, refiner.lower, refiner.upper, refiner.vstep / DT, DT,
+                   RefineConfig(goal_taper_rad=0.0))
+    np.testing.assert_allclose(flat.margins(poses, goal), c + extra)

@@ -39,6 +39,7 @@ runs at start-up, never in a tick.
 
 from __future__ import annotations
 
+import threading
 from types import SimpleNamespace
 
 import numpy as np
@@ -374,6 +375,51 @@ def _far_points(points, env, env_r, rho, far_m):
     return far
 
 
+def _fk(q, slot, parent, order, basis, zero, out):
+    """The body of :func:`forward_kinematics`: ``q (B, n)`` -> ``out (B, L, 3, 4)``."""
+    nb, nq = q.shape
+    loc = np.empty(16)
+    for b in range(nb):
+        out[b] = zero
+        for ii in range(order.shape[0]):
+            lk = order[ii]
+            p = parent[lk]
+            a = q[b, slot[lk]] if slot[lk] < nq else 0.0
+            s1, s2 = np.sin(a), 1.0 - np.cos(a)
+            for e in range(16):
+                loc[e] = basis[lk, 0, e] + s1 * basis[lk, 1, e] + s2 * basis[lk, 2, e] + a * basis[lk, 3, e]
+            for r in range(3):  # [R | t] of the parent times the local 4 x 4 (last row 0 0 0 1)
+                p0, p1, p2, p3 = out[b, p, r, 0], out[b, p, r, 1], out[b, p, r, 2], out[b, p, r, 3]
+                for c in range(4):
+                    out[b, lk, r, c] = p0 * loc[c] + p1 * loc[4 + c] + p2 * loc[8 + c] + p3 * loc[12 + c]
+
+
+def forward_kinematics(robot, q: np.ndarray, tables: dict | None = None,
+                       buffers: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``robot.forward_kinematics(q)`` (head at zero) compiled: ``(..., L, 3, 3)``, ``(..., L, 3)``.
+
+    Why: the refinement's iterations each need the links of ``seeds x steps x substeps`` poses,
+    and numpy's level-by-level matmuls (about 0.6 ms for 240 poses) were half of an iteration.
+    ``tables``: ``robot.fk_tables()``, computed once by the caller. Falls back to the robot's
+    own numpy FK without numba. ``buffers``: a dict the caller keeps, holding one output array
+    per batch size: the result is a view of it, valid until the next call with that dict (a
+    fresh 0.7 MB array each call cost more in page faults than the FK itself)."""
+    q = np.asarray(q, float)
+    if not AVAILABLE:
+        return robot.forward_kinematics(q)
+    t = tables if tables is not None else robot.fk_tables()
+    flat = np.ascontiguousarray(q.reshape(-1, q.shape[-1]))
+    shape = (len(flat),) + t["zero"].shape
+    out = None if buffers is None else buffers.get(shape)
+    if out is None:
+        out = np.empty(shape)
+        if buffers is not None:
+            buffers[shape] = out
+    _fk_jit(flat, t["slot"], t["parent"], t["order"], t["basis"], t["zero"], out)
+    out = out.reshape(q.shape[:-1] + t["zero"].shape)
+    return out[..., :3], out[..., 3]
+
+
 def point_sdf(points: np.ndarray, centers: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """``points (P, 3)``, sphere ``centers (S, 3)``, ``radius (S,)`` -> ``(P,)`` SDF: compiled, one pass
     without the ``(P, S)`` temporaries of the matrix form; the matrix form without numba.
@@ -409,6 +455,7 @@ if AVAILABLE:
     _axis_index = numba.njit(inline="always", boundscheck=False)(_axis_index)
     _zone_view_jit = _jit(_zone_view, nogil=True, boundscheck=False)
     _far_jit = _jit(_far_points, nogil=True)
+    _fk_jit = _jit(_fk, nogil=True, boundscheck=False)
 
 
 class KernelCost:
@@ -438,6 +485,8 @@ class KernelCost:
         change = np.flatnonzero(np.diff(self.group_link)) + 1
         self.link_start = np.concatenate([[0], change, [len(self.group_link)]]).astype(np.int64)
         self.last_pairs = 0
+        self._fk_tables = self.robot.fk_tables()
+        self._fk_local = threading.local()  # FK output buffers, one set per thread (forward_kinematics)
 
     def warmup(self) -> None:
         """Compile (or load the cached compilation) before the first tick."""
@@ -454,7 +503,10 @@ class KernelCost:
         """Sphere centres ``(k, S, 3, N)``, per-candidate group centroids ``(k, G, 3, N)``
         (float32, pruning only) and the ball around all candidates' centroids per step and
         group: centre ``(k, 3, G)``, radius ``(k, G)``."""
-        rot, trans = fk if fk is not None else self.robot.forward_kinematics(q)
+        if fk is None:
+            bufs = self._fk_local.__dict__.setdefault("buffers", {})
+            fk = forward_kinematics(self.robot, q, self._fk_tables, bufs)
+        rot, trans = fk
         # FK's strided views, read in place: a contiguous copy took longer than the placing itself
         return _place_jit(np.asarray(rot, np.float64), np.asarray(trans, np.float64), self.sphere_link,
                           self.sphere_local, self.group_link, self.group_local)

@@ -64,8 +64,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from armor_runtime.core.settings import setting
-from armor_runtime.planning.costkernel import AVAILABLE, point_sdf
-from armor_runtime.robot.clearance import is_clear
+from armor_runtime.planning.costkernel import AVAILABLE, forward_kinematics, point_sdf
+from armor_runtime.robot.clearance import driven, driven_adjoint
 
 if AVAILABLE:  # optional, as for the ranker's kernel: the numpy path below is the fallback
     import numba
@@ -84,6 +84,7 @@ class RefineConfig:
     iterations: int = setting(40, ge=1, le=1000)  # at most this many steps per tick
     budget_ms: float = setting(20.0, gt=0, le=1000)  # and stop once this much of the tick is spent
     margin_m: float = setting(0.03, ge=0, le=0.5)  # the hinge acts this far beyond [ranker] clearance_m
+    goal_taper_rad: float = setting(0.3, ge=0, le=10)  # ... fading to 0 within this of the goal (0: never)
     side_m: float = setting(0.15, ge=0, le=1)  # side seeds push the nearest sphere this far across its way
     w_obs: float = setting(400.0, ge=0, le=1e6)  # weight of the clearance hinge
     w_end: float = setting(0.2, ge=0, le=1e6)  # weight of staying at the seed's end (goal progress)
@@ -157,6 +158,8 @@ class SphereJacobian:
         self.ball_local = np.array(ball_c)
         self.ball_radius = np.array(ball_r)
         self.link_start = np.searchsorted(self.link, np.append(self.links, np.iinfo(np.int64).max)).astype(np.int64)
+        self.fk_tables = robot.fk_tables()
+        self.fk_buffers: dict = {}  # the compiled FK's outputs, one per batch size (costkernel.forward_kinematics)
         self._kernel_args = tuple(np.ascontiguousarray(a) for a in (
             self.link_start, self.link.astype(np.int64), self.local.astype(np.float64), self.radius.astype(np.float64),
             self.ancestors, self.links.astype(np.int64), self.ball_local, self.ball_radius,
@@ -241,15 +244,18 @@ def _hinge(rot, trans, points, margin, link_start, sph_link, sph_local, sph_radi
             spread = 0.0
             for t in range(nk):
                 spread = max(spread, np.sqrt((bc[t, 0] - mx) ** 2 + (bc[t, 1] - my) ** 2 + (bc[t, 2] - mz) ** 2))
-            reach = margin + ball_radius[li]
+            mb = 0.0  # the widest margin of this seed's poses bounds what its link can reach
+            for t in range(nk):
+                mb = max(mb, margin[b, t])
+            reach = mb + ball_radius[li]
             sw2 = (reach + spread) ** 2
             ns = _gather(points, every, npts, mx, my, mz, sw2, swept)
             if ns == 0:
                 continue
-            reach2 = reach * reach
             for t in range(nk):
                 # the points within the hinge's reach of this link's ball: all its spheres can see
-                nn = _gather(points, swept, ns, bc[t, 0], bc[t, 1], bc[t, 2], reach2, near)
+                reach_t = margin[b, t] + ball_radius[li]
+                nn = _gather(points, swept, ns, bc[t, 0], bc[t, 1], bc[t, 2], reach_t * reach_t, near)
                 if nn == 0:
                     continue
                 for s in range(link_start[li], link_start[li + 1]):
@@ -268,7 +274,7 @@ def _hinge(rot, trans, points, margin, link_start, sph_link, sph_local, sph_radi
                     dist = np.sqrt(best)
                     sdf = dist - sph_radius[s]
                     low[b] = min(low[b], sdf)
-                    h = margin - sdf
+                    h = margin[b, t] - sdf
                     if h <= 0.0:
                         continue
                     cost[b] += 0.5 * h * h
@@ -303,10 +309,11 @@ if AVAILABLE:
         _hinge_jit = numba.njit(cache=False, nogil=True, error_model="numpy", boundscheck=False)(_hinge)
 
 
-def clearance_cost(sj: SphereJacobian, x: np.ndarray, points: np.ndarray, margin: float,
+def clearance_cost(sj: SphereJacobian, x: np.ndarray, points: np.ndarray, margin,
                    grad: bool = True, compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """The hinge term of the cost for poses ``x (B, k, n)`` against ``points (P, 3)``.
 
+    ``margin``: one for every pose, or one per pose ``(B, k)`` (:meth:`Refiner.margins`).
     Returns ``cost (B,)`` = ``1/2 sum max(0, margin - sdf)^2`` over every step and moving
     sphere, its gradient ``(B, k, n)`` (None without ``grad``) and the smallest moving-sphere
     SDF per seed ``(B,)`` among the pairs evaluated (+inf where every link is farther than the
@@ -314,20 +321,22 @@ def clearance_cost(sj: SphereJacobian, x: np.ndarray, points: np.ndarray, margin
     ``margin`` from every point are skipped: exact for the hinge. ``compiled``: the numba kernel
     (default where numba is installed) or the numpy path; both give the same numbers."""
     b, k, n = x.shape
+    margin = np.ascontiguousarray(np.broadcast_to(np.asarray(margin, np.float64), (b, k)))  # per pose
     cost = np.zeros(b)
     g = np.zeros((b, k, n)) if grad else None
     low = np.full(b, np.inf)
     if len(points) == 0:
         return cost, g, low
-    rot, trans = sj.robot.forward_kinematics(x)
     if AVAILABLE if compiled is None else compiled:
+        rot, trans = forward_kinematics(sj.robot, x, sj.fk_tables, sj.fk_buffers)
         out = np.zeros((b, k, n))
         _hinge_jit(np.asarray(rot, np.float64), np.asarray(trans, np.float64), np.ascontiguousarray(points, np.float64),
-                   float(margin), *sj._kernel_args, cost, out, low)
+                   margin, *sj._kernel_args, cost, out, low)
         return cost, (out if grad else None), low
+    rot, trans = sj.robot.forward_kinematics(x)
     balls = sj.balls(rot, trans)  # (B, k, Lm, 3)
     d_ball = _dist(balls.reshape(-1, 3), points).min(1).reshape(b, k, -1) - sj.ball_radius
-    near_link = d_ball < margin  # (B, k, Lm)
+    near_link = d_ball < margin[:, :, None]  # (B, k, Lm)
     bi, ti, si = np.nonzero(near_link[:, :, sj.sphere_link_pos])  # candidate (seed, step, sphere) triples
     if bi.size == 0:
         return cost, g, low
@@ -337,7 +346,7 @@ def clearance_cost(sj: SphereJacobian, x: np.ndarray, points: np.ndarray, margin
     dist = d[np.arange(bi.size), j]
     sdf = dist - sj.radius[si]
     np.minimum.at(low, bi, sdf)
-    h = np.maximum(margin - sdf, 0.0)
+    h = np.maximum(margin[bi, ti] - sdf, 0.0)
     np.add.at(cost, bi, 0.5 * h * h)
     if grad:
         act = h > 0
@@ -404,6 +413,22 @@ class Refiner:
     @property
     def margin(self) -> float:
         return self.ranker.clearance + self.cfg.margin_m
+
+    def margins(self, poses: np.ndarray, goal: np.ndarray | None) -> np.ndarray:
+        """The hinge margin per pose ``(..., K, n) -> (..., K)``: the ranker's clearance plus
+        ``margin_m``, the extra fading out linearly within ``goal_taper_rad`` (joint-space L2) of the goal.
+
+        Why: the extra margin keeps a detour off what the sensors see of an obstacle's near face,
+        but a goal may itself lie a few centimetres from one (the demo's *reach low* is 6 cm above
+        the table, *arms out* 4 cm beside the posts): with the whole margin to the end, every
+        refined chunk stopped short of such a goal and the robot stood still in front of it. The
+        ranker's accept test (``[ranker] clearance_m``) is untouched. The margin's own slope is
+        not differentiated: each iteration takes it as fixed."""
+        poses = np.asarray(poses, float)
+        extra = np.full(poses.shape[:-1], self.cfg.margin_m)
+        if goal is not None and self.cfg.goal_taper_rad > 0:
+            extra *= np.clip(np.linalg.norm(poses - goal, axis=-1) / self.cfg.goal_taper_rad, 0.0, 1.0)
+        return self.ranker.clearance + extra
 
     def forget(self) -> None:
         """Another stage moved the robot (or it held): the warm start no longer continues it."""
@@ -484,20 +509,21 @@ class Refiner:
 
     # -- the optimiser -----------------------------------------------------------------------
     def optimise(self, x: np.ndarray, q0: np.ndarray, points: np.ndarray, clock: Callable[[], float] = time.perf_counter,  # noqa: E501
-                 t_start: float | None = None) -> tuple[np.ndarray, int, str]:
+                 t_start: float | None = None, goal: np.ndarray | None = None) -> tuple[np.ndarray, int, str]:
         """Refine seeds ``x (B, k, n)`` from ``q0`` against ``points (P, 3)`` -> ``(B, k, n)``,
-        iterations run, and why it stopped."""
+        iterations run, and why it stopped. ``goal``: where the margin tapers (:meth:`margins`)."""
         cfg = self.cfg
         t_start = clock() if t_start is None else t_start
         budget = cfg.budget_ms * 1e-3
         end = x[:, -1].copy()
-        margin = self.margin
         x = x.copy()
         it, why = 0, "iterations"
         live = np.arange(len(x))  # seeds still with a hinge-active pair; a clear one is frozen as it is
+        sub = self.ranker.substeps  # the hinge sees every pose the accept test checks (robot/clearance.py)
         for it in range(1, cfg.iterations + 1):
-            cost, g_obs, _ = clearance_cost(self.sj, x[live], points, margin)
-            live, g_obs = live[cost > 0], g_obs[cost > 0]
+            poses = driven(q0, x[live], sub)
+            cost, g_obs, _ = clearance_cost(self.sj, poses, points, self.margins(poses, goal))
+            live, g_obs = live[cost > 0], driven_adjoint(g_obs[cost > 0], sub)
             if live.size == 0:
                 it -= 1
                 why = "converged"
@@ -527,7 +553,7 @@ class Refiner:
         k = cands.shape[1] if cands is not None else 15
         x0, names = self.seeds(q0, goal, k, points, t, cands, min_sdf)
         pts = self._pruned
-        x, iters, why = self.optimise(x0, q0, pts, clock, t_start)
+        x, iters, why = self.optimise(x0, q0, pts, clock, t_start, goal)
         self.tries += 1
         sdf = self.ranker.min_sdf(x, points, q0)  # the runtime's own accept test (the clearance rule), every chunk
         clear = self.ranker.is_clear(sdf)
@@ -547,7 +573,8 @@ class Refiner:
         length = np.linalg.norm(steps, axis=-1).sum(1)
         # chunks the optimiser finished (the whole margin kept) before ones it left between the
         # ranker's clearance and the margin: within a few cm the self-filter hides an obstacle
-        roomy = is_clear(sdf, self.margin)  # clear by the refiner's wider margin too (robot/clearance.py)
+        poses = driven(q0, x, self.ranker.substeps)  # kept the refiner's wider (tapered) margin too
+        roomy = clearance_cost(self.sj, poses, points, self.margins(poses, goal), grad=False)[0] == 0
         score = length + np.where(roomy, 0.0, 1e3) + self.cfg.unseen_rad * self._unseen(x, seen)
         i = int(np.argmin(np.where(ok, score, np.inf)))
         moved = float(np.abs(x[i] - x0[i]).max())

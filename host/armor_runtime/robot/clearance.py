@@ -71,6 +71,25 @@ def driven(q_now: np.ndarray | None, chunk: np.ndarray, substeps: int = SUBSTEPS
     return densify(np.concatenate([start, chunk], axis=-2), substeps)[..., 1:, :]
 
 
+def driven_adjoint(grad: np.ndarray, substeps: int = SUBSTEPS) -> np.ndarray:
+    """The chain rule back through :func:`driven` with ``q_now`` fixed: gradients at its poses
+    ``(..., k * substeps, J)`` -> gradients at the chunk's steps ``(..., k, J)``.
+
+    Why: an optimiser that scores only the chunk's own steps lets a fast joint jump an obstacle
+    between two of them, and the rule's check of the poses between then refuses what it made
+    (measured in the demo: every refined chunk clear at its steps, 3-5 cm inside a post between
+    them). Scoring :func:`driven` and pulling back through this keeps the optimiser on the rule.
+    Pose ``m`` (1..substeps) of segment ``i`` is ``x_{i-1} + m / substeps (x_i - x_{i-1})``."""
+    grad = np.asarray(grad, float)
+    s = int(substeps)
+    k = grad.shape[-2] // s
+    g = grad.reshape(grad.shape[:-2] + (k, s, grad.shape[-1]))
+    w = (np.arange(1, s + 1) / s)[:, None]
+    out = (g * w).sum(-2)  # each pose's share of its segment's end step
+    out[..., :-1, :] += (g[..., 1:, :, :] * (1.0 - w)).sum(-2)  # and of its segment's start step
+    return out
+
+
 def intermediate(q_now: np.ndarray | None, chunk: np.ndarray, substeps: int = SUBSTEPS) -> np.ndarray:
     """The poses of :func:`driven` that are *not* the chunk's own steps (the ones a per-step check
     skips): ``(..., k * (substeps - 1), J)`` (``(k - 1) * (substeps - 1)`` without ``q_now``). A

@@ -267,6 +267,17 @@ class RobotModel:
         pose = np.moveaxis(pose, 0, 1).reshape(lead + (len(self.link_names), 3, 4))
         return pose[..., :3], pose[..., 3]
 
+    def fk_tables(self):
+        """The arm FK as flat arrays, for a compiled FK (planning/costkernel.py) to compute what
+        :meth:`forward_kinematics` does (head at zero): per link its parent, its joint's slot in
+        ``q`` (``n_joints`` or more: none, angle 0), its local-transform basis ``(L, 4, 16)``
+        (``A + sin(q) B + (1 - cos(q)) C + q P``), its zero-pose ``[R | t] (L, 3, 4)``, and the
+        links the arm joints move, parents first."""
+        return {"parent": self.parent.astype(np.int64), "slot": self._qidx.astype(np.int64),
+                "basis": np.ascontiguousarray(self._local_basis, np.float64),
+                "zero": np.ascontiguousarray(self._zero_pose, np.float64),
+                "order": self._moving_arms["links"].astype(np.int64)}
+
     def _fk_link_major(self, q, head):
         """FK on a flat batch, link axis first: ``q (B, 14) -> [R | t] (L, B, 3, 4)``.
 
