@@ -77,6 +77,30 @@ def shard_name(i: int, n: int) -> str:
     return f"shard-{i:05d}-of-{n:05d}.h5"
 
 
+def complete_shards(directory: str | Path) -> list[Path]:
+    """The shards of ``directory`` a datagen has finished: every planned scene written and no
+    writer holding the file (HDF5's lock: a datagen keeps its shard open while it writes).
+
+    Why: a trainer that runs beside a datagen (``armor-train train --follow``) takes up shards as
+    they complete and must never read one half-written (its rows would change under it)."""
+    import h5py
+
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise InputError(f"{directory}: no such dataset directory")
+    out = []
+    for path in sorted(q for q in directory.iterdir() if SHARD_RE.match(q.name)):
+        try:
+            with h5py.File(path, "r") as f:
+                written = int(f.attrs.get("scenes_written", f.attrs.get("written", 0)))
+                planned = int(f.attrs.get("planned", written))
+        except (BlockingIOError, OSError):  # being written (locked), or not yet a readable HDF5 file
+            continue
+        if written >= planned:
+            out.append(path)
+    return out
+
+
 def _mix64(x: np.ndarray) -> np.ndarray:
     """SplitMix64 finaliser: a well-spread 64-bit hash of each integer (vectorised)."""
     z = np.asarray(x).astype(np.uint64)

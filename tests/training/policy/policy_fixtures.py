@@ -22,11 +22,14 @@ def real_hash() -> str:
 
 
 def write_dataset(directory, n: int, *, kind: str = "reach", chunk: int = 5, seed: int = 0,
-                  hash_: str = "sha256:0000000000000000", exo_hw=None, n_tof: int = N_TOF) -> None:
+                  hash_: str = "sha256:0000000000000000", exo_hw=None, n_tof: int = N_TOF, shard=(0, 1),
+                  planned: int | None = None, offset: int = 0) -> None:
     """``kind``: ``reach`` (actions move from qpos toward the goal by an amount set by the
     depth seen by sensor 0: the policy must read the images) or ``bimodal`` (the same
-    observations, then + or - a fixed direction at random: only z can tell)."""
-    rng = np.random.default_rng(seed)
+    observations, then + or - a fixed direction at random: only z can tell). ``shard`` (i, n),
+    ``planned`` (scenes; more than ``n`` leaves it unfinished) and ``offset`` (its first row's
+    index) write one shard of a larger run, mergeable with the others."""
+    rng = np.random.default_rng(seed if not offset else (seed, offset))
     qpos = rng.uniform(-1, 1, (n, 14)).astype(np.float32)
     goal = rng.uniform(-1, 1, (n, 14)).astype(np.float32)
     depth = rng.uniform(0.1, 2.0, (n, n_tof, 8, 8)).astype(np.float32)
@@ -44,16 +47,16 @@ def write_dataset(directory, n: int, *, kind: str = "reach", chunk: int = 5, see
     schema = ShardSchema(chunk=chunk, n_tof=n_tof, n_exo=2 if exo_hw else 0, exo_hw=exo_hw)
     attrs = {"hash": hash_, "exo_hash": "sha256:1111111111111111", "rate_hz": 15.0, "chunk": chunk,
              "generator_version": "test", "config": json.dumps({"kind": kind}), "run_seed": seed,
-             "shard": "0/1", "first_index": 0}
+             "shard": f"{shard[0]}/{shard[1]}", "first_index": offset}
     block = {"qpos": qpos, "goal": goal, "actions": actions.astype(np.float32), "tof_depth": depth,
              "tof_valid": valid, "strategy": np.full(n, 2, np.uint8),
-             "seed": np.arange(seed * 100000, seed * 100000 + n, dtype=np.int64),
-             "index": np.arange(n, dtype=np.int64), "clearance": np.full(n, np.inf, np.float32),
+             "seed": np.arange(seed * 100000 + offset, seed * 100000 + offset + n, dtype=np.int64),
+             "index": np.arange(offset, offset + n, dtype=np.int64), "clearance": np.full(n, np.inf, np.float32),
              "scene": [json.dumps({"obstacles": []})] * n}
     if exo_hw:
         block["exo_depth"] = rng.uniform(0.3, 3.0, (n, 2, *exo_hw)).astype(np.float32)
         block["exo_valid"] = np.ones((n, 2, *exo_hw), bool)
-    with ShardWriter(directory / shard_name(0, 1), schema, attrs, planned=n) as w:
+    with ShardWriter(directory / shard_name(*shard), schema, attrs, planned=planned or n) as w:
         w.append(block)
 
 

@@ -52,6 +52,9 @@ def register(sub) -> None:
     p.add_argument("--init", default=None, metavar="CHECKPOINT",
                    help="warm start from a training checkpoint (e.g. a shipped one, "
                         "training/armor_train/models/*.ckpt.pt) on this run's data; its history continues")
+    p.add_argument("--follow", action="store_true",
+                   help="DATA is being written by a datagen: start on its finished shards and take up each "
+                        "new one as it completes (at epoch ends; validation stays on the first shards)")
     p.add_argument("--gate-rows", type=int, default=128, metavar="N",
                    help="validation avoidance rows for the gate figures at each validation (MuJoCo collisions, "
                         "runtime admission, progress; docs/policy.md); 0: off (default 128)")
@@ -91,7 +94,7 @@ def run(args) -> int:
         measure_obs=args.measure_obs, train_samples=args.train_samples,
         val_samples=args.val_samples or None, seed=args.seed,
         constellation=args.constellation, device=args.device, amp=not args.no_amp, resume=args.resume,
-        init=args.init, gate_rows=args.gate_rows,
+        init=args.init, gate_rows=args.gate_rows, follow=args.follow,
         pretrained_backbone=args.pretrained_backbone, progress=not args.quiet,
     )
     try:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armor_runtime.robot import clearance
 from armor_runtime.robot.model import RobotModel
 
 SUCCESS_RADIUS_M = 0.10  # paper: "hand within 10 cm of the goal"
@@ -52,10 +53,8 @@ def is_success(robot: RobotModel, q_final, q_goal, radius: float = SUCCESS_RADIU
 
 def densify(q_start, targets, substeps: int) -> np.ndarray:
     """Poses the arm passes through: ``substeps`` per move between consecutive targets.
-    ``-> (T*substeps, n_joints)``."""
-    path = np.vstack([np.asarray(q_start, float)[None], np.asarray(targets, float)])
-    frac = np.arange(1, substeps + 1) / substeps
-    return (path[:-1, None] + (path[1:] - path[:-1])[:, None] * frac[None, :, None]).reshape(-1, path.shape[-1])
+    ``-> (T*substeps, n_joints)``: the clearance rule's own poses (``robot/clearance.py``, ``driven``)."""
+    return clearance.driven(np.asarray(q_start, float), np.asarray(targets, float), substeps)
 
 
 def score_sequence(sim, robot: RobotModel, q_start, executed, q_goal, substeps: int = 4) -> SequenceScore:

@@ -36,21 +36,26 @@ class PolicyDataset(Dataset):
     Memory: about 21 kB per ToF sample (50 k samples ~ 1 GB).
     """
 
-    def __init__(self, directory: str | Path, split: str, sensor: str = "tof", limit: int | None = None):
+    def __init__(self, directory: str | Path | list, split: str, sensor: str = "tof", limit: int | None = None):
         if sensor not in SENSOR_KEYS:
             raise InputError(f"sensor must be one of {', '.join(SENSOR_KEYS)}, got {sensor!r}")
         depth_key, valid_key, hash_key = SENSOR_KEYS[sensor]
         self.split, self.sensor = split, sensor
-        self.directory = Path(directory)
-        with DatasetReader(directory) as reader:
+        sources = [Path(p) for p in directory] if isinstance(directory, (list, tuple)) else [Path(directory)]
+        if not sources:
+            raise InputError("no dataset shards given")
+        self.directory = sources[0]
+        with DatasetReader(*sources) as reader:
             if sensor == "exo" and not reader.has_exo:
                 raise InputError(f"{directory}: not every shard has exocentric images "
                                  f"(add them: armor-train datagen --add-exo {directory})")
             self.shards = list(reader.files)
             rows = reader.indices(split)
+            self._parts = [(self.shards, 0)]  # (shards, first position): scenes() reads each part from its own
             if limit is not None:
                 rows = rows[:limit]  # the first samples of the split: what 'measure --limit' reads too
             self.rows = rows
+            self._part_rows = [rows]
             if rows.size == 0:
                 raise InputError(f"{directory}: no samples in split {split!r}")
             a = reader.read(["qpos", "goal", "actions", depth_key, valid_key, "strategy"], rows)
@@ -93,9 +98,38 @@ class PolicyDataset(Dataset):
 
     def scenes(self, positions) -> list[str]:
         """The stored scene JSON (docs/interfaces.md) of samples at ``positions`` in this split."""
-        with DatasetReader(self.directory) as reader:
-            column = reader.column("scene")
-        return [column[self.rows[int(i)]] for i in positions]
+        positions = [int(i) for i in positions]
+        out: dict[int, str] = {}
+        for (shards, first), rows in zip(self._parts, self._part_rows):
+            mine = [i for i in positions if first <= i < first + len(rows)]
+            if mine:
+                with DatasetReader(*shards) as reader:
+                    column = reader.column("scene")
+                out.update({i: column[rows[i - first]] for i in mine})
+        return [out[i] for i in positions]
+
+    def extend(self, other: PolicyDataset) -> PolicyDataset:
+        """Append ``other``'s rows (the same split and sensor, from shards finished since).
+
+        Why: a trainer beside a running datagen (``armor-train train --follow``) takes up each
+        shard as it completes; the shards must be mergeable with the ones the run started on
+        (the dataset reader's own check) and the images the same shape."""
+        if (other.split, other.sensor) != (self.split, self.sensor):
+            raise ValueError(f"cannot extend {self.split}/{self.sensor} rows with {other.split}/{other.sensor}")
+        DatasetReader(*self.shards, *other.shards).close()  # one robot, sensors, generator and config
+        if other.image_shape != self.image_shape:
+            raise InputError(f"{other.shards[0]}: images {other.image_shape}, the run's are {self.image_shape}")
+        if self.obstacles is not None and other.obstacles is None:
+            other.load_obstacles()
+        for name in ("qpos", "goal", "actions", "depth", "valid", "strategy", "n_modes"):
+            setattr(self, name, torch.cat([getattr(self, name), getattr(other, name)]))
+        if self.obstacles is not None:
+            self.obstacles = {k: torch.cat([v, other.obstacles[k]]) for k, v in self.obstacles.items()}
+        first = sum(len(r) for r in self._part_rows)
+        self._parts += [(shards, first + f) for shards, f in other._parts]
+        self._part_rows += other._part_rows
+        self.shards += other.shards
+        return self
 
     @property
     def image_shape(self) -> tuple[int, int, int]:

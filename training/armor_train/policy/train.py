@@ -37,6 +37,7 @@ from armor_runtime.sensors.constellation import DEFAULT_CONSTELLATION, EXO_CONST
 from armor_runtime.sensors.fingerprint import content_hash
 
 from .. import __version__
+from ..dataset import complete_shards
 from .configuration_act import ACTConfig, exo_variant, preset
 from .data import PolicyDataset, compute_stats, data_summary
 from .measure import RUNTIME_LATENT_SCALE, measure
@@ -85,6 +86,10 @@ class TrainOptions:
     init: str | None = None
     #: validation avoidance rows the v2 gate figures use (0: none)
     gate_rows: int = 128
+    #: ``data`` is being written by a datagen: train on its finished shards and take up each new
+    #: one as it completes, at epoch ends (dataset.complete_shards); validation, the normalisation
+    #: and the train split's first shards stay those of the start
+    follow: bool = False
     pretrained_backbone: str | None = None
     constellation: str | None = None
     progress: bool = True
@@ -336,10 +341,19 @@ def train(opts: TrainOptions) -> dict:
 
     if opts.train_samples is not None and opts.train_samples < 1:
         raise InputError(f"--train-samples {opts.train_samples}: must be at least 1")
-    train_ds = PolicyDataset(opts.data, "train", opts.sensor, limit=opts.train_samples)
+    source = opts.data
+    if opts.follow:
+        if distributed:
+            raise InputError("--follow trains on one process: every rank would take up shards at its own time")
+        source = complete_shards(opts.data)
+        if not source:
+            raise InputError(f"{opts.data}: no finished shard yet (--follow starts on finished ones); wait for "
+                             "the datagen's first shard")
+    taken = set(map(str, source)) if opts.follow else set()
+    train_ds = PolicyDataset(source, "train", opts.sensor, limit=opts.train_samples)
     if opts.val_samples is not None and opts.val_samples < 1:
         raise InputError(f"--val-samples {opts.val_samples}: must be at least 1")
-    val_ds = PolicyDataset(opts.data, "val", opts.sensor, limit=opts.val_samples)
+    val_ds = PolicyDataset(source, "val", opts.sensor, limit=opts.val_samples)
     cfg = build_config(opts, train_ds.image_shape, train_ds.attrs["chunk"])
     if opts.val_every is not None and opts.val_every < 1:
         raise InputError(f"--val-every {opts.val_every}: must be at least 1")
@@ -470,6 +484,26 @@ def train(opts: TrainOptions) -> dict:
             state["last"] = row
             save_checkpoint(last_path, **state)
 
+    def take_up() -> None:
+        """--follow: the shards finished since the last look join the train split (epoch ends only,
+        so an epoch's permutation covers the rows it started with)."""
+        nonlocal summary
+        new = [p for p in complete_shards(opts.data) if str(p) not in taken]
+        if not new:
+            return
+        taken.update(map(str, new))
+        try:
+            more = PolicyDataset(new, "train", opts.sensor)
+        except InputError as e:
+            if "no samples in split" not in str(e):
+                raise
+            return  # a shard without train rows (a tiny one): nothing to add
+        train_ds.extend(more)
+        summary = data_summary(train_ds, val_ds)
+        base["data"] = summary
+        if opts.progress and rank == 0:
+            print(f"took up {len(new)} shard(s) (+{len(more)} train rows, {len(train_ds)} in all)", flush=True)
+
     policy.train()
     stop_reason = None
     per_rank = cfg.batch_size
@@ -518,6 +552,8 @@ def train(opts: TrainOptions) -> dict:
                         checkpoint(epoch, pos, n_batches, validate=True)
                 if pos >= n_batches:
                     epoch, pos = epoch + 1, 0
+                    if opts.follow and stop_reason is None:
+                        take_up()
                 if stop_reason == "sigterm":
                     checkpoint(epoch, pos, n_batches, validate=False)
                     raise Stopped(f"stopped by SIGTERM at step {step}; resume with --resume ({last_path})")
