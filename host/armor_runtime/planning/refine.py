@@ -20,8 +20,10 @@ the chunk. A single seed falls into the local minimum of the obstacle's middle; 
 sides do not.
 
 **Cost** per seed ``X (k, n)`` from the fixed ``q0``: ``w_obs / 2 * sum_{t,s} max(0, m - sdf_ts)^2``
-(a squared hinge on each moving sphere's SDF to its nearest perceived point, with
-``m = [ranker] clearance_m + margin_m``), ``1/2 * sum_t |X_t - X_{t-1}|^2`` (smoothness,
+(a squared hinge on each moving sphere's SDF to its nearest perceived point at every pose ``t``
+the accept test checks: the steps densified from ``q0``, ``clearance.driven``, pulled back to the
+steps by ``clearance.driven_adjoint``; ``m = [ranker] clearance_m + margin_m``, the extra fading
+out near the goal: :meth:`Refiner.margins`), ``1/2 * sum_t |X_t - X_{t-1}|^2`` (smoothness,
 ``X_0 = q0``) and ``w_end / 2 * |X_k - end|^2`` (the seed's own end: goal progress is kept).
 The sphere gradients are analytic: for a revolute joint ``j`` upstream of sphere ``s``,
 ``d c_s / d q_j = a_j x (c_s - o_j)`` (world axis ``a_j``, joint origin ``o_j``), so
