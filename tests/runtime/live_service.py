@@ -29,11 +29,16 @@ def live_service(tmp_path, model_path, interface: str, *args: str):
     try:
         yield proc, status
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        os.close(master)
-        os.close(slave)
+        stop(proc, master, slave)
+
+
+def stop(proc, *fds: int) -> None:
+    """Kill ``proc`` if it still runs (a failed test), then close the pty ends ``fds``."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    for fd in fds:
+        os.close(fd)
 
 
 def wait_interface(proc, status, predicate, timeout: float = 120.0) -> dict:

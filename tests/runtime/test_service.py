@@ -12,6 +12,7 @@ import tty
 
 import numpy as np
 import pytest
+from live_service import stop
 
 from armor_runtime.cli import main
 from armor_runtime.core.errors import InputError
@@ -110,11 +111,7 @@ def test_service_notifies_ready_then_watchdog_and_sigterm_sends_a_final_hold(tmp
         assert any("STOPPING=1" in m for m in rest)
         assert "sent final hold" in err
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        os.close(master)
-        os.close(slave)
+        stop(proc, master, slave)
         notify.close()
         controller.close()
 

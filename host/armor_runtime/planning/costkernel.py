@@ -486,7 +486,7 @@ class KernelCost:
         self.link_start = np.concatenate([[0], change, [len(self.group_link)]]).astype(np.int64)
         self.last_pairs = 0
         self._fk_tables = self.robot.fk_tables()
-        self._fk_local = threading.local()  # FK output buffers, one set per thread (forward_kinematics)
+        self._fk_local = threading.local()  # .buffers: FK outputs, one set per thread (forward_kinematics)
 
     def warmup(self) -> None:
         """Compile (or load the cached compilation) before the first tick."""
@@ -504,8 +504,9 @@ class KernelCost:
         (float32, pruning only) and the ball around all candidates' centroids per step and
         group: centre ``(k, 3, G)``, radius ``(k, G)``."""
         if fk is None:
-            bufs = self._fk_local.__dict__.setdefault("buffers", {})
-            fk = forward_kinematics(self.robot, q, self._fk_tables, bufs)
+            if not hasattr(self._fk_local, "buffers"):
+                self._fk_local.buffers = {}
+            fk = forward_kinematics(self.robot, q, self._fk_tables, self._fk_local.buffers)
         rot, trans = fk
         # FK's strided views, read in place: a contiguous copy took longer than the placing itself
         return _place_jit(np.asarray(rot, np.float64), np.asarray(trans, np.float64), self.sphere_link,

@@ -575,8 +575,10 @@ class Refiner:
         length = np.linalg.norm(steps, axis=-1).sum(1)
         # chunks the optimiser finished (the whole margin kept) before ones it left between the
         # ranker's clearance and the margin: within a few cm the self-filter hides an obstacle
-        poses = driven(q0, x, self.ranker.substeps)  # kept the refiner's wider (tapered) margin too
-        roomy = clearance_cost(self.sj, poses, points, self.margins(poses, goal), grad=False)[0] == 0
+        roomy = np.zeros(len(x), bool)  # of the eligible ones, those that kept the wider (tapered) margin too
+        idx = np.flatnonzero(ok)
+        poses = driven(q0, x[idx], self.ranker.substeps)
+        roomy[idx] = clearance_cost(self.sj, poses, points, self.margins(poses, goal), grad=False)[0] == 0
         score = length + np.where(roomy, 0.0, 1e3) + self.cfg.unseen_rad * self._unseen(x, seen)
         i = int(np.argmin(np.where(ok, score, np.inf)))
         moved = float(np.abs(x[i] - x0[i]).max())

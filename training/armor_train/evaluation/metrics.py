@@ -51,10 +51,7 @@ def is_success(robot: RobotModel, q_final, q_goal, radius: float = SUCCESS_RADIU
     return hand_error(robot, q_final, q_goal) <= radius
 
 
-def densify(q_start, targets, substeps: int) -> np.ndarray:
-    """Poses the arm passes through: ``substeps`` per move between consecutive targets.
-    ``-> (T*substeps, n_joints)``: the clearance rule's own poses (``robot/clearance.py``, ``driven``)."""
-    return clearance.driven(np.asarray(q_start, float), np.asarray(targets, float), substeps)
+densify = clearance.driven  # the poses the arm passes through, ``substeps`` per move: the clearance rule's
 
 
 def score_sequence(sim, robot: RobotModel, q_start, executed, q_goal, substeps: int = 4) -> SequenceScore:

@@ -51,11 +51,10 @@ class PolicyDataset(Dataset):
                                  f"(add them: armor-train datagen --add-exo {directory})")
             self.shards = list(reader.files)
             rows = reader.indices(split)
-            self._parts = [(self.shards, 0)]  # (shards, first position): scenes() reads each part from its own
             if limit is not None:
                 rows = rows[:limit]  # the first samples of the split: what 'measure --limit' reads too
             self.rows = rows
-            self._part_rows = [rows]
+            self._parts = [(self.shards, rows)]  # (shards, their rows), in order: scenes() reads each from its own
             if rows.size == 0:
                 raise InputError(f"{directory}: no samples in split {split!r}")
             a = reader.read(["qpos", "goal", "actions", depth_key, valid_key, "strategy"], rows)
@@ -100,12 +99,14 @@ class PolicyDataset(Dataset):
         """The stored scene JSON (docs/interfaces.md) of samples at ``positions`` in this split."""
         positions = [int(i) for i in positions]
         out: dict[int, str] = {}
-        for (shards, first), rows in zip(self._parts, self._part_rows):
+        first = 0
+        for shards, rows in self._parts:
             mine = [i for i in positions if first <= i < first + len(rows)]
             if mine:
                 with DatasetReader(*shards) as reader:
                     column = reader.column("scene")
                 out.update({i: column[rows[i - first]] for i in mine})
+            first += len(rows)
         return [out[i] for i in positions]
 
     def extend(self, other: PolicyDataset) -> PolicyDataset:
@@ -125,9 +126,7 @@ class PolicyDataset(Dataset):
             setattr(self, name, torch.cat([getattr(self, name), getattr(other, name)]))
         if self.obstacles is not None:
             self.obstacles = {k: torch.cat([v, other.obstacles[k]]) for k, v in self.obstacles.items()}
-        first = sum(len(r) for r in self._part_rows)
-        self._parts += [(shards, first + f) for shards, f in other._parts]
-        self._part_rows += other._part_rows
+        self._parts += other._parts
         self.shards += other.shards
         return self
 

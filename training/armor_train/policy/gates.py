@@ -56,13 +56,14 @@ def progress(qpos: np.ndarray, goal: np.ndarray, chunks: np.ndarray) -> np.ndarr
 
 
 def _collide(sim, scene_json: list[str], qpos: np.ndarray, chunks: np.ndarray) -> np.ndarray:
-    from ..evaluation.metrics import densify
+    from armor_runtime.robot.clearance import driven
+
     from ..sim.scene import Scene
 
     out = np.zeros(len(qpos), bool)
     for i, text in enumerate(scene_json):
         sim.set_scene(Scene.from_json(text))
-        d = sim.obstacle_distances(densify(qpos[i], chunks[i], 4), 0.05)
+        d = sim.obstacle_distances(driven(qpos[i], chunks[i], 4), 0.05)
         out[i] = d.size > 0 and d.min() < 0
     return out
 

@@ -131,7 +131,8 @@ def obstacle_clearance(policy: ACTPolicy, ds, positions, substeps: int = 4) -> d
 
     Returns the share of chunks that collide (distance < 0) and the median smallest distance
     (cm) for ``seen``, ``blind`` and ``expert``, and ``samples``."""
-    from ..evaluation.metrics import densify
+    from armor_runtime.robot.clearance import driven
+
     from ..sim.scene import Scene
     from ..sim.simulator import Simulator
 
@@ -150,7 +151,7 @@ def obstacle_clearance(policy: ACTPolicy, ds, positions, substeps: int = 4) -> d
         sim.set_scene(Scene.from_json(text))
         q0 = b["qpos"][i].double().numpy()
         for name, chunk in (("seen", seen[i]), ("blind", blind[i]), ("expert", expert[i])):
-            d = sim.obstacle_distances(densify(q0, chunk, substeps))
+            d = sim.obstacle_distances(driven(q0, chunk, substeps))
             mins[name].append(float(d.min()) if d.size else np.inf)
     policy.train(was)
     out: dict[str, float] = {"samples": len(pos)}

@@ -102,9 +102,7 @@ class ExpertSample:
     blocker: int = -1  # index in the scene of the obstacle placed across the straight line, -1 none
 
 
-def densify(q_path: np.ndarray, substeps: int) -> np.ndarray:
-    """Linear interpolation between control poses: ``(T, 14) -> ((T-1)*substeps + 1, 14)`` (the clearance rule's)."""
-    return rule.densify(q_path, substeps)
+densify = rule.densify  # the clearance rule's interpolation between control poses (datagen, evaluation)
 
 
 def swept_gaps(robot, obstacles, q_path: np.ndarray, substeps: int) -> np.ndarray:
