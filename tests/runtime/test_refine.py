@@ -94,6 +94,24 @@ def test_projection_keeps_joint_and_velocity_limits(robot):
     assert (np.abs(steps) <= vstep + 1e-12).all()
 
 
+def test_the_compiled_projection_is_the_numpy_one(robot, monkeypatch):
+    """Joints beyond their limits and steps beyond the velocity limit, both ways: the compiled
+    projection clips them exactly as the numpy form does."""
+    if not costkernel.AVAILABLE:
+        pytest.skip("numba not installed")
+    from armor_runtime.planning import refine
+
+    rng = np.random.default_rng(3)
+    q0 = rng.uniform(robot.lower, robot.upper)
+    x = q0 + rng.uniform(-4, 4, (6, 15, 14))
+    vstep = robot.velocity_limit * DT
+    compiled = project(x, q0, robot.lower, robot.upper, vstep)
+    monkeypatch.setattr(refine, "AVAILABLE", False)
+    plain = project(x, q0, robot.lower, robot.upper, vstep)
+    assert np.array_equal(compiled, plain)
+    assert not np.array_equal(plain, x)  # the draw did leave the limits
+
+
 def test_every_raw_candidate_collides_and_the_refined_detour_is_clear(refiner, scene, robot):
     """The line and the policy-like candidates (the line with small bulges) all pass through the
     ball; the refined chunk goes round it, keeps the margin by the exact definition and the limits."""
@@ -137,9 +155,10 @@ def test_a_refined_chunk_is_never_within_the_margin_nor_beyond_a_limit(refiner, 
 
 
 def test_the_stage_stops_within_its_budget_on_a_fake_clock(robot, scene):
-    """Every clock reading advances 1 ms (the stage reads it once at its start, once per step): a
-    1.5 ms budget allows two steps, not ``iterations``; and ``iterations`` caps the steps on a
-    clock that stands still."""
+    """Every clock reading advances 1 ms (the stage reads it once at its start, once per step and
+    twice round its accept test and choice): a 1.5 ms budget allows two steps, not ``iterations``;
+    the next call keeps the 1 ms its accept test and choice took and allows one; and
+    ``iterations`` caps the steps on a clock that stands still."""
     q0, pts = scene
     ranker = Ranker(robot, "auto", clearance_m=0.02)
     clock_calls = []
@@ -151,10 +170,42 @@ def test_the_stage_stops_within_its_budget_on_a_fake_clock(robot, scene):
     ref = Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT,
                   RefineConfig(iterations=500, budget_ms=1.5))
     res = ref.refine(q0, GOAL, pts, 0.0, clock=clock)
-    assert res.stopped == "budget" and res.iterations == 2 and len(clock_calls) == 3
+    assert res.stopped == "budget" and res.iterations == 2 and len(clock_calls) == 5
+    again = ref.refine(q0, GOAL, pts, 0.0, clock=clock)
+    assert again.stopped == "budget" and again.iterations == 1 and len(clock_calls) == 9
     capped = Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT,
                      RefineConfig(iterations=2, budget_ms=1.0)).refine(q0, GOAL, pts, 0.0, clock=lambda: 0.0)
     assert capped.iterations == 2 and capped.stopped == "iterations"
+
+
+def test_carried_seeds_stay_held_to_the_ends_they_started_from(robot, scene, monkeypatch):
+    """A hold hands the unfinished seeds to the next tick; the end term keeps holding each to the
+    end it had when first seeded, not to wherever the last tick's steps left it (else every hold
+    tick let the carried seeds drift: a demo run followed one that ended farther from the goal
+    than the robot stood)."""
+    q0, pts = scene
+    ranker = Ranker(robot, "auto", clearance_m=0.02)
+    ref = Refiner(robot, ranker, robot.lower, robot.upper, robot.velocity_limit, DT,
+                  RefineConfig(iterations=1, carried=8, side_m=0.0))  # the line alone: not clear in one step
+    seen = []
+    optimise = Refiner.optimise
+
+    def spy(self, x, q0, points, clock, t_start=None, goal=None, end=None):
+        out = optimise(self, x, q0, points, clock, t_start, goal, end)
+        seen.append((x.copy(), end.copy(), out[0].copy()))
+        return out
+
+    monkeypatch.setattr(Refiner, "optimise", spy)
+    assert ref.refine(q0, GOAL, pts, 0.0).trajectory is None  # one step does not clear the ball
+    second = ref.refine(q0, GOAL, pts, 1 / 15)
+    (x1, end1, out1), (x2, end2, _) = seen
+    carried = [i for i, name in enumerate(second.seeds) if name.startswith("carried")]
+    assert carried
+    for i in carried:  # each carried seed is one of the first tick's refined seeds, held to that seed's first end
+        j = int(np.argmin(np.abs(out1 - x2[i]).max((1, 2))))
+        np.testing.assert_array_equal(x2[i], out1[j])
+        np.testing.assert_array_equal(end2[i], end1[j])
+    assert max(np.abs(out1[j, -1] - end1[j]).max() for j in range(len(out1))) > 1e-6  # the step did move ends
 
 
 def test_the_warm_start_continues_the_last_refined_chunk(refiner, scene):

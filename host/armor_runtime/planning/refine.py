@@ -82,9 +82,9 @@ class RefineConfig:
     enabled: bool = True
     seeds: int = setting(8, ge=1, le=32)  # seeds refined per dead-end tick (warm, carried, line, ranked, sides)
     ranked_seeds: int = setting(1, ge=0, le=32)  # of them, the policy's best candidates
-    carried: int = setting(2, ge=0, le=32)  # a tick with nothing clear hands on its closest this many
+    carried: int = setting(8, ge=0, le=32)  # a tick with nothing clear hands on its closest this many
     iterations: int = setting(40, ge=1, le=1000)  # at most this many steps per tick
-    budget_ms: float = setting(20.0, gt=0, le=1000)  # and stop once this much of the tick is spent
+    budget_ms: float = setting(28.0, gt=0, le=1000)  # the whole stage, seeds to choice, within this much of the tick
     margin_m: float = setting(0.03, ge=0, le=0.5)  # the hinge acts this far beyond [ranker] clearance_m
     goal_taper_rad: float = setting(0.3, ge=0, le=10)  # ... fading to 0 within this of the goal (0: never)
     side_m: float = setting(0.15, ge=0, le=1)  # side seeds push the nearest sphere this far across its way
@@ -362,9 +362,37 @@ def clearance_cost(sj: SphereJacobian, x: np.ndarray, points: np.ndarray, margin
     return cost, g, low
 
 
+def _project(x, q0, lower, upper, vstep, out):
+    """The body of :func:`project`, compiled: the same clips, in the same order, per element."""
+    nb, k, n = x.shape
+    for b in range(nb):
+        for j in range(n):
+            prev = min(max(q0[j], lower[j]), upper[j])
+            for t in range(k):
+                v = min(max(x[b, t, j], lower[j]), upper[j])
+                v = prev + min(max(v - prev, -vstep[j]), vstep[j])
+                out[b, t, j] = v
+                prev = v
+
+
+if AVAILABLE:
+    try:
+        _project_jit = numba.njit(cache=True, nogil=True, boundscheck=False)(_project)
+    except RuntimeError:  # no writable cache location, as for the hinge
+        _project_jit = numba.njit(cache=False, nogil=True, boundscheck=False)(_project)
+
+
 def project(x: np.ndarray, q0: np.ndarray, lower: np.ndarray, upper: np.ndarray, vstep: np.ndarray) -> np.ndarray:
     """``x (B, k, n)`` onto the joint limits, then step by step from ``q0`` onto ``|dq| <= vstep``
-    (``safety.Safety.clamp``'s rule, so what comes out passes the safety stage unchanged)."""
+    (``safety.Safety.clamp``'s rule, so what comes out passes the safety stage unchanged).
+    Compiled where numba is installed: the numpy form's per-step clips were about a sixth of an
+    optimiser iteration. Both give the same numbers."""
+    if AVAILABLE:
+        x = np.ascontiguousarray(x, np.float64)
+        out = np.empty_like(x)
+        _project_jit(x, np.ascontiguousarray(q0, np.float64), np.ascontiguousarray(lower, np.float64),
+                     np.ascontiguousarray(upper, np.float64), np.ascontiguousarray(vstep, np.float64), out)
+        return out
     out = np.clip(x, lower, upper)
     prev = np.broadcast_to(np.clip(q0, lower, upper), out[:, 0].shape)
     for t in range(out.shape[1]):  # sequential by nature: k steps, each vectorised over seeds and joints
@@ -393,7 +421,10 @@ class Refiner:
         self.dt = float(dt)
         self.enabled = self.cfg.enabled
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, goal, trajectory) of the last win
-        self._carry: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (q0, goal, (C, k, n)) unfinished
+        # (q0, goal, (C, k, n) unfinished seeds, (C, n) the ends they are held to)
+        self._carry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._held: dict[int, np.ndarray] = {}  # of this tick's seeds, those held to an end not their own
+        self._tail = 0.0  # s: the last accept test and choice (kept out of the next loop's budget)
         self.wins = 0
         self.tries = 0
         self.last: Refined | None = None
@@ -411,6 +442,7 @@ class Refiner:
         second, which must never be a tick's."""
         x = np.zeros((1, 1, self.robot.n_joints))
         clearance_cost(self.sj, x, self.sj.centres(*self.robot.forward_kinematics(x[0, 0]))[:1], 0.05)
+        project(x, x[0, 0], self.lower, self.upper, self.vstep)
 
     @property
     def margin(self) -> float:
@@ -442,6 +474,7 @@ class Refiner:
         """Up to ``seeds`` starting chunks ``(M, k, n)``, projected onto the limits, and their names."""
         cfg = self.cfg
         out, names = [], []
+        self._held = {}
         if self._prev is not None:
             tp, gp, traj = self._prev
             j = int(round((t - tp) / self.dt))
@@ -450,10 +483,12 @@ class Refiner:
                 out.append(np.vstack([rest, np.repeat(rest[-1:], k - len(rest), 0)]))
                 names.append("warm")
         if self._carry is not None:  # a hold since: the last tick's unfinished seeds go on from where they were
-            qc, gc, trajs = self._carry
+            qc, gc, trajs, held = self._carry
             if np.abs(qc - q0).max() <= _CARRY_RAD and np.abs(gc - goal).max() < 1e-9 and trajs.shape[1] == k:
-                out += list(trajs)
-                names += [f"carried{i}" for i in range(len(trajs))]
+                for i, (tr, e) in enumerate(zip(trajs, held)):
+                    self._held[len(out)] = e  # the end it started from: else each hold tick let it drift
+                    out.append(tr)
+                    names.append(f"carried{i}")
         s = (np.arange(1, k + 1) / k)[:, None]
         line = q0[None] + s * (goal - q0)[None]
         out.append(line)
@@ -511,13 +546,18 @@ class Refiner:
 
     # -- the optimiser -----------------------------------------------------------------------
     def optimise(self, x: np.ndarray, q0: np.ndarray, points: np.ndarray, clock: Callable[[], float] = time.perf_counter,  # noqa: E501
-                 t_start: float | None = None, goal: np.ndarray | None = None) -> tuple[np.ndarray, int, str]:
+                 t_start: float | None = None, goal: np.ndarray | None = None,
+                 end: np.ndarray | None = None) -> tuple[np.ndarray, int, str]:
         """Refine seeds ``x (B, k, n)`` from ``q0`` against ``points (P, 3)`` -> ``(B, k, n)``,
-        iterations run, and why it stopped. ``goal``: where the margin tapers (:meth:`margins`)."""
+        iterations run, and why it stopped. ``goal``: where the margin tapers (:meth:`margins`);
+        ``end (B, n)``: where the end term holds each seed (default: its own last pose)."""
         cfg = self.cfg
         t_start = clock() if t_start is None else t_start
-        budget = cfg.budget_ms * 1e-3
-        end = x[:, -1].copy()
+        # what the accept test and the choice took last time is kept for them: the stage as a
+        # whole, not only its loop, stays within the budget (it ran 27 ms a dead-end tick on a
+        # 20 ms budget in the demo before)
+        budget = cfg.budget_ms * 1e-3 - self._tail
+        end = x[:, -1].copy() if end is None else np.array(end, float)
         x = x.copy()
         it, why = 0, "iterations"
         live = np.arange(len(x))  # seeds still with a hinge-active pair; a clear one is frozen as it is
@@ -555,8 +595,20 @@ class Refiner:
         k = cands.shape[1] if cands is not None else 15
         x0, names = self.seeds(q0, goal, k, points, t, cands, min_sdf)
         pts = self._pruned
-        x, iters, why = self.optimise(x0, q0, pts, clock, t_start, goal)
+        end = x0[:, -1].copy()
+        for i, e in self._held.items():
+            if i < len(end):  # (seeds beyond [refine] seeds were dropped)
+                end[i] = e
+        x, iters, why = self.optimise(x0, q0, pts, clock, t_start, goal, end)
         self.tries += 1
+        t_tail = clock()
+        self.last = self._choose(q0, goal, points, x, x0, names, end, iters, why, seen)
+        self._tail = clock() - t_tail
+        return self.last
+
+    def _choose(self, q0, goal, points, x, x0, names, end, iters, why, seen) -> Refined:
+        """The accept test and the choice among the refined chunks ``x`` (module doc); on a hold
+        the closest seeds are kept to carry on next tick."""
         sdf = self.ranker.min_sdf(x, points, q0)  # the runtime's own accept test (the clearance rule), every chunk
         clear = self.ranker.is_clear(sdf)
         info = {n: float(v) for n, v in zip(names, sdf)}
@@ -564,9 +616,8 @@ class Refiner:
             # the robot holds: the closest seeds carry their progress to the next tick (a loaded
             # machine may give each tick a few iterations only; several ticks then add up)
             best = np.argsort(-sdf)[: self.cfg.carried]
-            self._carry = (q0.copy(), goal.copy(), x[best].copy()) if self.cfg.carried else None
-            self.last = Refined(None, float(sdf.max()), "", 0.0, iters, len(x), 0, why, info)
-            return self.last
+            self._carry = (q0.copy(), goal.copy(), x[best].copy(), end[best].copy()) if self.cfg.carried else None
+            return Refined(None, float(sdf.max()), "", 0.0, iters, len(x), 0, why, info)
         self._carry = None
         goal_err = np.linalg.norm(x[:, -1] - goal, axis=1)
         best = goal_err[clear].min()
@@ -582,8 +633,7 @@ class Refiner:
         score = length + np.where(roomy, 0.0, 1e3) + self.cfg.unseen_rad * self._unseen(x, seen)
         i = int(np.argmin(np.where(ok, score, np.inf)))
         moved = float(np.abs(x[i] - x0[i]).max())
-        self.last = Refined(x[i], float(sdf[i]), names[i], moved, iters, len(x), int(clear.sum()), why, info)
-        return self.last
+        return Refined(x[i], float(sdf[i]), names[i], moved, iters, len(x), int(clear.sum()), why, info)
 
     def _unseen(self, x: np.ndarray, seen) -> np.ndarray:
         """``(B,)`` the share of each chunk's hand positions ``(B, k, 2)`` that no sensor saw empty
