@@ -148,3 +148,32 @@ def test_the_shipped_checkpoint_is_small_and_warm_starts(data, tmp_path):
     assert main(["train", str(data), "--out", str(tmp_path / "warm"), "--max-steps", "5", "--init",
                  str(tmp_path / "ship.ckpt.pt"), *ARGS]) == 0
     assert [h["steps"] for h in load_checkpoint(tmp_path / "warm" / "last.pt")[1]["history"]] == [20, 5]
+
+
+def test_the_endpoint_term_ties_the_first_chunks_last_step_to_the_experts(robot):
+    """``endpoint_weight`` adds that weight times the z = 0 chunk's last-step L1 to the loss, nothing
+    else, and its gradient reaches the network."""
+    from armor_train.policy.configuration_act import preset
+    from armor_train.policy.modeling_act import ACTObjective, ACTPolicy
+
+    g = torch.Generator().manual_seed(0)
+    batch = 4
+    scene = Scene((Obstacle("sphere", (0.3, 0.2, 0.0), (1, 0, 0, 0), (0.05,)),)).canonical()
+    obs = obstacle_tensors([scene.to_json()] * batch)
+    cfg = preset("tiny", n_sensors=4)
+    q = torch.randn(batch, cfg.n_joints, generator=g) * 0.3
+    depth = torch.rand(batch, cfg.n_sensors, *cfg.image_hw, generator=g) * 2
+    valid = torch.ones(batch, cfg.n_sensors, *cfg.image_hw)
+    actions = q[:, None] + 0.1 * torch.randn(batch, cfg.chunk, cfg.n_joints, generator=g)
+    losses = {}
+    for w in (0.0, 3.0):
+        torch.manual_seed(1)
+        policy = ACTPolicy(cfg.replace(collision_weight=0.5, endpoint_weight=w)).train()
+        objective = ACTObjective(policy, robot)
+        torch.manual_seed(3)
+        losses[w] = objective(q, q + 0.2, depth, valid, actions, obstacles=obs)
+    a, b = losses[0.0], losses[3.0]
+    assert float(a["l1_end"].detach()) > 0
+    torch.testing.assert_close(b["loss"] - a["loss"], 3.0 * b["l1_end"], rtol=1e-4, atol=1e-5)
+    b["loss"].backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.parameters())

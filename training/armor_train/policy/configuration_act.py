@@ -119,6 +119,10 @@ class ACTConfig:
     #: Weight of the z = 0 chunk's own L1 against the expert (ties the collision-shaped chunk to
     #: imitation; only with collision_weight > 0).
     zero_latent_weight: float = 1.0
+    #: Weight of the z = 0 chunk's last step's L1 against the expert's (only with collision_weight >
+    #: 0): the endpoint tie the shared weights need, since the clearance term's push on the waypoints
+    #: also moved the endpoint and a weight of 1.0 made the policy stand still (docs/policy.md).
+    endpoint_weight: float = 0.0
 
     def __post_init__(self) -> None:
         def bad(key: str, why: str) -> InputError:
@@ -148,7 +152,7 @@ class ACTConfig:
             raise bad("latent_dropout", f"must be in [0, 1), got {self.latent_dropout!r}")
         if self.kl_free_bits < 0:
             raise bad("kl_free_bits", f"must be >= 0, got {self.kl_free_bits!r}")
-        for key in ("collision_weight", "collision_margin_m", "zero_latent_weight"):
+        for key in ("collision_weight", "collision_margin_m", "zero_latent_weight", "endpoint_weight"):
             if not isinstance(getattr(self, key), (int, float)) or getattr(self, key) < 0:
                 raise bad(key, f"must be a number >= 0, got {getattr(self, key)!r}")
         cw = self.collision_warmup_steps

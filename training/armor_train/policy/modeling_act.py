@@ -453,9 +453,12 @@ class ACTObjective(nn.Module):
             # path but gains nothing by stopping short (a term on the raw chunk made the policy stand still)
             shaped = hold_endpoint(p.denormalise_actions(pred0, qpos).float(), actions[:, -1].float())
             hinge = clearance_hinge(self.spheres, shaped, obstacles, p.cfg.collision_margin_m)
-            out["loss"] = (out["loss"] + p.cfg.zero_latent_weight * l1_zero
+            # ... and its last step to the expert's own (the shared weights carry the push on the
+            # waypoints to the endpoint as well, so the hold above alone does not keep it)
+            l1_end = (pred0[:, -1].float() - target[:, -1]).abs().mean()
+            out["loss"] = (out["loss"] + p.cfg.zero_latent_weight * l1_zero + p.cfg.endpoint_weight * l1_end
                            + collision_scale * p.cfg.collision_weight * hinge)
-            out.update(l1_zero=l1_zero, collision=hinge)
+            out.update(l1_zero=l1_zero, collision=hinge, l1_end=l1_end)
         return out
 
 
