@@ -9,8 +9,9 @@ otherwise, so a tick with a clear winner costs nothing more and commands are unc
 
 **Seeds** (at most ``[refine] seeds``): the previous tick's refined chunk shifted to now (warm
 start: a detour keeps going the way it went), while the robot holds the previous tick's
-``carried`` closest unfinished seeds as they were (a loaded machine gives a tick a few
-iterations; a hold's ticks then add up), the straight joint-space line to the goal (the
+``carried`` closest unfinished seeds as they were, each still held to the end it was seeded
+with (a loaded machine gives a tick a few iterations; a hold's ticks then add up to one longer
+optimisation), the straight joint-space line to the goal (the
 honest baseline: in the prototype it won every open-loop move), the best ``ranked_seeds``
 policy candidates (largest smallest SDF), and the line bent to distinct *sides* of the nearest
 obstacle: at the line's worst step, the sphere closest to the cloud is pushed ``side_m`` four
@@ -54,7 +55,8 @@ into space the sensors have not seen (the prototype's lesson (b)). When none
 is clear the tick goes on exactly as without this stage (hold, then recovery).
 
 **Time**: the loop stops after ``iterations``, or when no seed has a hinge-active pair left,
-or when ``budget_ms`` has passed on the clock the tick passes in (tests give a fake one).
+or when ``budget_ms`` less what the last accept test and choice took has passed on the clock
+the tick passes in (tests give a fake one): the budget is the whole stage's.
 """
 
 from __future__ import annotations
