@@ -102,7 +102,7 @@ def test_the_compiled_projection_is_the_numpy_one(robot, monkeypatch):
     from armor_runtime.planning import refine
 
     rng = np.random.default_rng(3)
-    q0 = rng.uniform(robot.lower, robot.upper)
+    q0 = rng.uniform(robot.lower - 0.5, robot.upper + 0.5)  # some joints start beyond a limit
     x = q0 + rng.uniform(-4, 4, (6, 15, 14))
     vstep = robot.velocity_limit * DT
     compiled = project(x, q0, robot.lower, robot.upper, vstep)
@@ -110,6 +110,10 @@ def test_the_compiled_projection_is_the_numpy_one(robot, monkeypatch):
     plain = project(x, q0, robot.lower, robot.upper, vstep)
     assert np.array_equal(compiled, plain)
     assert not np.array_equal(plain, x)  # the draw did leave the limits
+    assert ((q0 < robot.lower) | (q0 > robot.upper)).any()
+    strided = np.asfortranarray(x[:, ::-1])  # non-contiguous input, copied first
+    assert np.array_equal(project(strided, q0, robot.lower, robot.upper, vstep),
+                          project(np.ascontiguousarray(strided), q0, robot.lower, robot.upper, vstep))
 
 
 def test_every_raw_candidate_collides_and_the_refined_detour_is_clear(refiner, scene, robot):
@@ -203,9 +207,10 @@ def test_carried_seeds_stay_held_to_the_ends_they_started_from(robot, scene, mon
     assert carried
     for i in carried:  # each carried seed is one of the first tick's refined seeds, held to that seed's first end
         j = int(np.argmin(np.abs(out1 - x2[i]).max((1, 2))))
-        np.testing.assert_array_equal(x2[i], out1[j])
+        np.testing.assert_allclose(x2[i], out1[j], atol=1e-12)
         np.testing.assert_array_equal(end2[i], end1[j])
-    assert max(np.abs(out1[j, -1] - end1[j]).max() for j in range(len(out1))) > 1e-6  # the step did move ends
+        assert np.abs(out1[j, -1] - end1[j]).max() > 1e-6  # the step did move that seed's end
+    assert "line" not in second.seeds  # the carried line takes the fresh line's place, not a second slot
 
 
 def test_the_warm_start_continues_the_last_refined_chunk(refiner, scene):

@@ -10,8 +10,8 @@ otherwise, so a tick with a clear winner costs nothing more and commands are unc
 **Seeds** (at most ``[refine] seeds``): the previous tick's refined chunk shifted to now (warm
 start: a detour keeps going the way it went), while the robot holds the previous tick's
 ``carried`` closest unfinished seeds as they were, each still held to the end it was seeded
-with (a loaded machine gives a tick a few iterations; a hold's ticks then add up to one longer
-optimisation), the straight joint-space line to the goal (the
+with and in the place of the fresh seed it continues (a loaded machine gives a tick a few
+iterations; a hold's ticks then add up to one longer optimisation), the straight joint-space line to the goal (the
 honest baseline: in the prototype it won every open-loop move), the best ``ranked_seeds``
 policy candidates (largest smallest SDF), and the line bent to distinct *sides* of the nearest
 obstacle: at the line's worst step, the sphere closest to the cloud is pushed ``side_m`` four
@@ -25,7 +25,8 @@ sides do not.
 the accept test checks: the steps densified from ``q0``, ``clearance.driven``, pulled back to the
 steps by ``clearance.driven_adjoint``; ``m = [ranker] clearance_m + margin_m``, the extra fading
 out near the goal: :meth:`Refiner.margins`), ``1/2 * sum_t |X_t - X_{t-1}|^2`` (smoothness,
-``X_0 = q0``) and ``w_end / 2 * |X_k - end|^2`` (the seed's own end: goal progress is kept).
+``X_0 = q0``) and ``w_end / 2 * |X_k - end|^2`` (the seed's own end, a carried seed's the end it
+was first seeded with: goal progress is kept).
 The sphere gradients are analytic: for a revolute joint ``j`` upstream of sphere ``s``,
 ``d c_s / d q_j = a_j x (c_s - o_j)`` (world axis ``a_j``, joint origin ``o_j``), so
 ``d cost / d q_j = a_j . ((c_s - o_j) x g_s)`` for the sphere's Cartesian gradient ``g_s``.
@@ -75,6 +76,7 @@ if AVAILABLE:  # optional, as for the ranker's kernel: the numpy path below is t
     import numba
 
 _CARRY_RAD = 0.02  # carried seeds go on only from (about) the pose they started at: a hold
+_CARRY_TICKS = 2.5  # ... and only on the next tick (or a late one): never in another episode or a rerun of one tick
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,7 @@ class RefineConfig:
     """``[refine]`` of the runtime configuration (docs/runtime.md, "Refinement")."""
 
     enabled: bool = True
-    seeds: int = setting(8, ge=1, le=32)  # seeds refined per dead-end tick (warm, carried, line, ranked, sides)
+    seeds: int = setting(8, ge=1, le=32)  # seeds refined per dead-end tick (warm, line, ranked, carried, sides)
     ranked_seeds: int = setting(1, ge=0, le=32)  # of them, the policy's best candidates
     carried: int = setting(8, ge=0, le=32)  # a tick with nothing clear hands on its closest this many
     iterations: int = setting(40, ge=1, le=1000)  # at most this many steps per tick
@@ -388,8 +390,10 @@ def project(x: np.ndarray, q0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
     """``x (B, k, n)`` onto the joint limits, then step by step from ``q0`` onto ``|dq| <= vstep``
     (``safety.Safety.clamp``'s rule, so what comes out passes the safety stage unchanged).
     Compiled where numba is installed: the numpy form's per-step clips were about a sixth of an
-    optimiser iteration. Both give the same numbers."""
-    if AVAILABLE:
+    optimiser iteration. Both give the same numbers; other shapes than ``(B, k, n)`` and ``(n,)``
+    take the numpy form."""
+    n = np.shape(x)[-1]
+    if AVAILABLE and np.ndim(x) == 3 and all(np.shape(a) == (n,) for a in (q0, lower, upper, vstep)):
         x = np.ascontiguousarray(x, np.float64)
         out = np.empty_like(x)
         _project_jit(x, np.ascontiguousarray(q0, np.float64), np.ascontiguousarray(lower, np.float64),
@@ -423,8 +427,10 @@ class Refiner:
         self.dt = float(dt)
         self.enabled = self.cfg.enabled
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, goal, trajectory) of the last win
-        # (q0, goal, (C, k, n) unfinished seeds, (C, n) the ends they are held to)
-        self._carry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        # (t, q0, goal, (C, k, n) unfinished seeds, (C, n) the ends they are held to, their origins)
+        self._carry: tuple | None = None
+        self._origin: list[str] = []  # of this tick's seeds, the fresh seed each one continues
+        self._active = np.zeros(0, bool)  # of the last optimised seeds, those a further step would move
         self._held: dict[int, np.ndarray] = {}  # of this tick's seeds, those held to an end not their own
         self._tail = 0.0  # s: the last accept test and choice (kept out of the next loop's budget)
         self.wins = 0
@@ -473,9 +479,14 @@ class Refiner:
     # -- seeds -------------------------------------------------------------------------------
     def seeds(self, q0: np.ndarray, goal: np.ndarray, k: int, points: np.ndarray, t: float,
               cands: np.ndarray | None = None, min_sdf: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
-        """Up to ``seeds`` starting chunks ``(M, k, n)``, projected onto the limits, and their names."""
+        """Up to ``seeds`` starting chunks ``(M, k, n)``, projected onto the limits, and their names.
+
+        Order (the cut to ``seeds`` drops the tail): the warm seed, the line, the ranked seeds,
+        the carried seeds (closest first) and the sides. A carried seed takes the place of the
+        fresh seed it continues (the line or a side: made again from the same pose they would
+        start again from scratch), the policy's candidates are always fresh."""
         cfg = self.cfg
-        out, names = [], []
+        out, names, origin = [], [], []
         self._held = {}
         if self._prev is not None:
             tp, gp, traj = self._prev
@@ -484,28 +495,43 @@ class Refiner:
                 rest = traj[j:]
                 out.append(np.vstack([rest, np.repeat(rest[-1:], k - len(rest), 0)]))
                 names.append("warm")
+                origin.append("warm")
+        carried = []
         if self._carry is not None:  # a hold since: the last tick's unfinished seeds go on from where they were
-            qc, gc, trajs, held = self._carry
-            if np.abs(qc - q0).max() <= _CARRY_RAD and np.abs(gc - goal).max() < 1e-9 and trajs.shape[1] == k:
-                for i, (tr, e) in enumerate(zip(trajs, held)):
-                    self._held[len(out)] = e  # the end it started from: else each hold tick let it drift
-                    out.append(tr)
-                    names.append(f"carried{i}")
+            tc, qc, gc, trajs, held, came = self._carry
+            if (0 < t - tc <= _CARRY_TICKS * self.dt and np.abs(qc - q0).max() <= _CARRY_RAD
+                    and np.abs(gc - goal).max() < 1e-9 and trajs.shape[1] == k):
+                carried = list(zip(trajs, held, came))
+        continued = {c for _, _, c in carried}
         s = (np.arange(1, k + 1) / k)[:, None]
         line = q0[None] + s * (goal - q0)[None]
-        out.append(line)
-        names.append("line")
+        if "line" not in continued:
+            out.append(line)
+            names.append("line")
+            origin.append("line")
         if cands is not None and cfg.ranked_seeds > 0 and len(cands):
             order = np.argsort(-np.asarray(min_sdf)) if min_sdf is not None else np.arange(len(cands))
             for i in order[: cfg.ranked_seeds]:
                 out.append(np.asarray(cands[i], float))
                 names.append(f"ranked{int(i)}")
+                origin.append(f"ranked{int(i)}")
+        for i, (tr, e, c) in enumerate(carried):
+            self._held[len(out)] = e  # the end it started from: else each hold tick let it drift
+            out.append(tr)
+            names.append(f"carried{i}")
+            origin.append(c)
         self._pruned = pts = self.prune(project(np.array(out), q0, self.lower, self.upper, self.vstep), points)
         room = cfg.seeds - len(out)
         if room > 0 and cfg.side_m > 0:
-            for i, sd in enumerate(self._sides(q0, line, pts)[:room]):
-                out.append(sd)
-                names.append(f"side{i}")
+            for i, sd in enumerate(self._sides(q0, line, pts)):
+                if room == 0:
+                    break
+                if f"side{i}" not in continued:
+                    out.append(sd)
+                    names.append(f"side{i}")
+                    origin.append(f"side{i}")
+                    room -= 1
+        self._origin = origin[: cfg.seeds]
         out = project(np.array(out[: cfg.seeds]), q0, self.lower, self.upper, self.vstep)
         return out, names[: cfg.seeds]
 
@@ -563,6 +589,7 @@ class Refiner:
         x = x.copy()
         it, why = 0, "iterations"
         live = np.arange(len(x))  # seeds still with a hinge-active pair; a clear one is frozen as it is
+        self._active = np.ones(len(x), bool)
         sub = self.ranker.substeps  # the hinge sees every pose the accept test checks (robot/clearance.py)
         for it in range(1, cfg.iterations + 1):
             poses = driven(q0, x[live], sub)
@@ -585,6 +612,9 @@ class Refiner:
             if clock() - t_start >= budget:
                 why = "budget"
                 break
+        self._active = np.zeros(len(x), bool)  # the seeds a further step would still move
+        if why != "converged":
+            self._active[live] = True
         return x, it, why
 
     def refine(self, q0, goal, points, t: float, cands=None, min_sdf=None,
@@ -604,21 +634,23 @@ class Refiner:
         x, iters, why = self.optimise(x0, q0, pts, clock, t_start, goal, end)
         self.tries += 1
         t_tail = clock()
-        self.last = self._choose(q0, goal, points, x, x0, names, end, iters, why, seen)
+        self.last = self._choose(t, q0, goal, points, x, x0, names, end, iters, why, seen)
         self._tail = clock() - t_tail
         return self.last
 
-    def _choose(self, q0, goal, points, x, x0, names, end, iters, why, seen) -> Refined:
+    def _choose(self, t, q0, goal, points, x, x0, names, end, iters, why, seen) -> Refined:
         """The accept test and the choice among the refined chunks ``x`` (module doc); on a hold
-        the closest seeds are kept to carry on next tick."""
+        the closest seeds a further step would still move are kept to carry on next tick (one the
+        optimiser froze, with no hinge left against its thinned cloud, fails the same way again)."""
         sdf = self.ranker.min_sdf(x, points, q0)  # the runtime's own accept test (the clearance rule), every chunk
         clear = self.ranker.is_clear(sdf)
         info = {n: float(v) for n, v in zip(names, sdf)}
         if not clear.any():
             # the robot holds: the closest seeds carry their progress to the next tick (a loaded
             # machine may give each tick a few iterations only; several ticks then add up)
-            best = np.argsort(-sdf)[: self.cfg.carried]
-            self._carry = (q0.copy(), goal.copy(), x[best].copy(), end[best].copy()) if self.cfg.carried else None
+            best = [i for i in np.argsort(-sdf) if self._active[i]][: self.cfg.carried]
+            self._carry = (float(t), q0.copy(), goal.copy(), x[best].copy(), end[best].copy(),
+                           [self._origin[i] for i in best]) if best else None
             return Refined(None, float(sdf.max()), "", 0.0, iters, len(x), 0, why, info)
         self._carry = None
         goal_err = np.linalg.norm(x[:, -1] - goal, axis=1)

@@ -175,5 +175,7 @@ def test_the_endpoint_term_ties_the_first_chunks_last_step_to_the_experts(robot)
     a, b = losses[0.0], losses[3.0]
     assert float(a["l1_end"].detach()) > 0
     torch.testing.assert_close(b["loss"] - a["loss"], 3.0 * b["l1_end"], rtol=1e-4, atol=1e-5)
-    b["loss"].backward()
+    b["l1_end"].backward()  # the term alone reaches the network
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.parameters())
+    with pytest.raises(InputError, match="endpoint_weight"):
+        ACTConfig(endpoint_weight=1.0)  # without the clearance term it would do nothing

@@ -121,7 +121,7 @@ class ACTConfig:
     zero_latent_weight: float = 1.0
     #: Weight of the z = 0 chunk's last step's L1 against the expert's (only with collision_weight >
     #: 0): the endpoint tie the shared weights need, since the clearance term's push on the waypoints
-    #: also moved the endpoint and a weight of 1.0 made the policy stand still (docs/policy.md).
+    #: also moved the endpoint (with collision_weight 1.0 the policy stood still; docs/policy.md).
     endpoint_weight: float = 0.0
 
     def __post_init__(self) -> None:
@@ -155,6 +155,8 @@ class ACTConfig:
         for key in ("collision_weight", "collision_margin_m", "zero_latent_weight", "endpoint_weight"):
             if not isinstance(getattr(self, key), (int, float)) or getattr(self, key) < 0:
                 raise bad(key, f"must be a number >= 0, got {getattr(self, key)!r}")
+        if self.endpoint_weight > 0 and self.collision_weight == 0:
+            raise bad("endpoint_weight", "acts only with the clearance term: set collision_weight > 0 too")
         cw = self.collision_warmup_steps
         if not isinstance(cw, int) or isinstance(cw, bool) or cw < 0:
             raise bad("collision_warmup_steps", f"must be a non-negative integer, got {cw!r}")
