@@ -589,7 +589,6 @@ class Refiner:
         x = x.copy()
         it, why = 0, "iterations"
         live = np.arange(len(x))  # seeds still with a hinge-active pair; a clear one is frozen as it is
-        self._active = np.ones(len(x), bool)
         sub = self.ranker.substeps  # the hinge sees every pose the accept test checks (robot/clearance.py)
         for it in range(1, cfg.iterations + 1):
             poses = driven(q0, x[live], sub)
