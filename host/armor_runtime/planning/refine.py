@@ -431,7 +431,7 @@ class Refiner:
         self._carry: tuple | None = None
         self._origin: list[str] = []  # of this tick's seeds, the fresh seed each one continues
         self._active = np.zeros(0, bool)  # of the last optimised seeds, those a further step would move
-        self._held: dict[int, np.ndarray] = {}  # of this tick's seeds, those held to an end not their own
+        self._ends: list = []  # of this tick's seeds, the end each is held to (None: its own last pose)
         self._tail = 0.0  # s: the last accept test and choice (kept out of the next loop's budget)
         self.wins = 0
         self.tries = 0
@@ -486,8 +486,7 @@ class Refiner:
         fresh seed it continues (the line or a side: made again from the same pose they would
         start again from scratch), the policy's candidates are always fresh."""
         cfg = self.cfg
-        out, names, origin = [], [], []
-        self._held = {}
+        out, names, origin, ends = [], [], [], []
         if self._prev is not None:
             tp, gp, traj = self._prev
             j = int(round((t - tp) / self.dt))
@@ -496,6 +495,7 @@ class Refiner:
                 out.append(np.vstack([rest, np.repeat(rest[-1:], k - len(rest), 0)]))
                 names.append("warm")
                 origin.append("warm")
+                ends.append(None)
         carried = []
         if self._carry is not None:  # a hold since: the last tick's unfinished seeds go on from where they were
             tc, qc, gc, trajs, held, came = self._carry
@@ -509,17 +509,19 @@ class Refiner:
             out.append(line)
             names.append("line")
             origin.append("line")
+            ends.append(None)
         if cands is not None and cfg.ranked_seeds > 0 and len(cands):
             order = np.argsort(-np.asarray(min_sdf)) if min_sdf is not None else np.arange(len(cands))
             for i in order[: cfg.ranked_seeds]:
                 out.append(np.asarray(cands[i], float))
                 names.append(f"ranked{int(i)}")
                 origin.append(f"ranked{int(i)}")
+                ends.append(None)
         for i, (tr, e, c) in enumerate(carried):
-            self._held[len(out)] = e  # the end it started from: else each hold tick let it drift
             out.append(tr)
             names.append(f"carried{i}")
             origin.append(c)
+            ends.append(e)  # the end it started from: else each hold tick let it drift
         self._pruned = pts = self.prune(project(np.array(out), q0, self.lower, self.upper, self.vstep), points)
         room = cfg.seeds - len(out)
         if room > 0 and cfg.side_m > 0:
@@ -530,8 +532,9 @@ class Refiner:
                     out.append(sd)
                     names.append(f"side{i}")
                     origin.append(f"side{i}")
+                    ends.append(None)
                     room -= 1
-        self._origin = origin[: cfg.seeds]
+        self._origin, self._ends = origin[: cfg.seeds], ends[: cfg.seeds]
         out = project(np.array(out[: cfg.seeds]), q0, self.lower, self.upper, self.vstep)
         return out, names[: cfg.seeds]
 
@@ -626,10 +629,7 @@ class Refiner:
         k = cands.shape[1] if cands is not None else 15
         x0, names = self.seeds(q0, goal, k, points, t, cands, min_sdf)
         pts = self._pruned
-        end = x0[:, -1].copy()
-        for i, e in self._held.items():
-            if i < len(end):  # (seeds beyond [refine] seeds were dropped)
-                end[i] = e
+        end = np.array([x0[i, -1] if e is None else e for i, e in enumerate(self._ends)])
         x, iters, why = self.optimise(x0, q0, pts, clock, t_start, goal, end)
         self.tries += 1
         t_tail = clock()
