@@ -1,7 +1,8 @@
 """Policy inference in ONNX Runtime on this CPU, and training throughput.
 
 Inference: ``small`` and ``full``, both layouts (``act``: the observation is re-encoded for
-each of N candidates; ``shared``: encoded once), N = 1 and N = 32, median and p90 ms. The
+each of N candidates; ``shared``: encoded once), and ``small`` shared with the path clearance input
+(policy/pathclear.py: computed once per observation, not per candidate), N = 1 and N = 32, median and p90 ms. The
 weights are random: speed does not depend on their values. Budgets (the paper's RTX 4090
 anchor, ARMOR Sec. IV): 50 ms for one pass, 240 ms for N candidates with ranking; the
 planner's ranker needs part of the 240 ms, so the N = 32 policy call is held to 200 ms.
@@ -53,8 +54,9 @@ def _export(cfg, directory: Path) -> Path:
 
 
 def bench_inference(name: str, directory: Path) -> None:
-    for layout in ("act", "shared"):
-        cfg = preset(name, layout=layout)
+    variants = [("act", {}), ("shared", {})] + ([("shared", {"path_clearance": True})] if name == "small" else [])
+    for layout, extra in variants:
+        cfg = preset(name, layout=layout, **extra)
         path, policy = _export(cfg, directory)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(os.environ.get("ARMOR_BENCH_THREADS", "2"))
@@ -66,7 +68,8 @@ def bench_inference(name: str, directory: Path) -> None:
             t = time_calls(lambda feeds=feeds, sess=sess: sess.run(["actions"], feeds), repeat=repeat, warmup=2,
                            min_seconds=0.0)
             budget = BUDGET_ONE_PASS_S if n == 1 else BUDGET_N32_S
-            report(f"ORT CPU {name:5s} layout {layout:6s} N={n:2d}", t, budget)
+            label = f"{layout} + path clearance" if extra else layout
+            report(f"ORT CPU {name:5s} layout {label:6s} N={n:2d}", t, budget)
 
 
 def median_train_step(policy, objective, cfg, batch: int, steps: int, invalid_share: float = 0.0) -> float:
@@ -89,12 +92,16 @@ def median_train_step(policy, objective, cfg, batch: int, steps: int, invalid_sh
     return float(np.median(times))
 
 
-def bench_training(name: str = "small", batch: int = 32, steps: int = 6) -> None:
-    cfg = preset(name)
+def bench_training(name: str = "small", batch: int = 32, steps: int = 6, **extra) -> None:
+    cfg = preset(name, **extra)
     policy = ACTPolicy(cfg).train()
+    if cfg.needs_kinematics:
+        robot = RobotModel.load()
+        policy.set_kinematics(robot, load_constellation(robot=robot))
     objective = ACTObjective(policy)
     med = median_train_step(policy, objective, cfg, batch, steps, invalid_share=0.0)
-    print(f"train {name} batch {batch} (torch {torch.get_num_threads()} threads): median step {med * 1e3:.0f} ms = "
+    label = f"{name} + path clearance" if extra.get("path_clearance") else name
+    print(f"train {label} batch {batch} (torch {torch.get_num_threads()} threads): median step {med * 1e3:.0f} ms = "
           f"{batch / med:.0f} samples/s")
 
 
@@ -104,3 +111,4 @@ def main() -> None:
         for name in names:
             bench_inference(name, Path(d))
     bench_training("small")
+    bench_training("small", path_clearance=True)

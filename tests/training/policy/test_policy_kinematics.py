@@ -75,20 +75,25 @@ def test_pose_tokens_depend_on_the_joints():
         q = torch.zeros(2, 14)
         q[1, 3] = 0.8
         with torch.no_grad():
-            out[pose] = p.sensor_tokens(q, depth.expand(2, -1, -1, -1), valid.expand(2, -1, -1, -1))
+            kin = p.kinematics(q) if p.kinematics is not None else None
+            out[pose] = p.sensor_tokens(depth.expand(2, -1, -1, -1), valid.expand(2, -1, -1, -1), kin)
     assert torch.allclose(out[False][0], out[False][1])
     assert (out[True][0] - out[True][1]).abs().max() > 1e-3
 
 
-def test_sensor_pose_model_trains_exports_and_loads(tmp_path, real_hash):
+@pytest.mark.parametrize("extra", [[], ["--set", "path_clearance=true"],
+                                   ["--set", "path_clearance=true", "--set", "path_push_head=true"]],
+                         ids=["pose", "path-clearance", "push-head"])
+def test_sensor_pose_model_trains_exports_and_loads(tmp_path, real_hash, extra):
     """40-sensor data with the real hash: the FK model trains, exports with parity and loads in
-    the runtime (its FK buffers travel in the ONNX file)."""
+    the runtime (its FK buffers, and the path clearance's sphere covers, travel in the ONNX file)."""
     write_dataset(tmp_path / "d", 40, kind="reach", hash_=real_hash, n_tof=40)
     assert main(["train", str(tmp_path / "d"), "--out", str(tmp_path / "run"), "--config", "tiny", "--epochs", "1",
                  "--quiet", "--set", "sensor_encoder=mlp", "--set", "sensor_pose=true", "--set", "zone_points=true",
-                 "--set", "layout=shared"]) == 0
+                 "--set", "layout=shared", *extra]) == 0
     policy, _ = load_checkpoint(tmp_path / "run" / "last.pt")
     assert float(policy.kinematics.ready) == 1.0
+    assert (policy.path is not None) == bool(extra)
     r = export(tmp_path / "run" / "last.pt", tmp_path / "m.onnx", expected_hash=real_hash)
     assert max(r["parity"].values()) <= 1e-4
     m = PolicyModel.load(tmp_path / "m.onnx", expected_hash=real_hash, intra_op_threads=1,
@@ -96,9 +101,10 @@ def test_sensor_pose_model_trains_exports_and_loads(tmp_path, real_hash):
     rng = np.random.default_rng(1)
     q = rng.uniform(-0.5, 0.5, 14)
     depth = rng.uniform(0.2, 2.0, (40, 64)).astype(np.float32)
-    out = m.run(q, q, depth, depth > 0.3, np.zeros((2, 32)))
+    goal = q + 0.2  # a line that moves, so the path clearance has somewhere to look
+    out = m.run(q, goal, depth, depth > 0.3, np.zeros((2, 32)))
     with torch.no_grad():
-        ref = policy(torch.tensor(q, dtype=torch.float32)[None], torch.tensor(q, dtype=torch.float32)[None],
+        ref = policy(torch.tensor(q, dtype=torch.float32)[None], torch.tensor(goal, dtype=torch.float32)[None],
                      torch.tensor(depth).reshape(1, 40, 8, 8), torch.tensor(depth > 0.3).float().reshape(1, 40, 8, 8),
                      torch.zeros(2, 32))
     assert np.abs(out - ref.numpy()).max() < 1e-4

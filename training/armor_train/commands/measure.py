@@ -10,6 +10,9 @@ from pathlib import Path
 from armor_runtime.commands.common import example
 from armor_runtime.core.errors import InputError
 
+#: Fixed gains (rad) of the pushed-line baseline --gates adds for a policy with path clearance.
+PUSH_GAINS = (0.03, 0.1, 0.3, 0.5)
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -36,7 +39,8 @@ def register(sub) -> None:
                    help="also follow the chunks of K avoidance samples in MuJoCo (default 0: off)")
     p.add_argument("--gates", type=int, default=0, metavar="K",
                    help="also the v2 gate figures on K avoidance rows (MuJoCo collisions, runtime admission, "
-                        "progress; the policy, blinded and the straight line) and gate A and B verdicts "
+                        "progress; the policy, blinded, the straight line and, for a policy with path "
+                        "clearance, the line pushed by fixed gains) and gate A and B verdicts "
                         "(docs/policy.md; default 0: off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -80,7 +84,7 @@ def run(args) -> int:
     if args.gates:
         from ..policy.gates import gate_measures, gate_verdict
 
-        g = gate_measures(policy, ds, robot, ck.get("sensor", "tof"), args.gates)
+        g = gate_measures(policy, ds, robot, ck.get("sensor", "tof"), args.gates, push_gains=PUSH_GAINS)
         if not g.get("rows"):
             raise InputError(f"{args.data}: no avoidance samples in split {args.split!r} for --gates")
         verdicts = {k: gate_verdict(g, result["blind_gap"], k) for k in ("A", "B")}

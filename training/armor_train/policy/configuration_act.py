@@ -123,6 +123,26 @@ class ACTConfig:
     #: 0): the endpoint tie the shared weights need, since the clearance term's push on the waypoints
     #: also moved the endpoint (with collision_weight 1.0 the policy stood still; docs/policy.md).
     endpoint_weight: float = 0.0
+    #: Path clearance (policy/pathclear.py, docs/policy.md): the decoder's query for each step also gets
+    #: where the straight line to the goal runs into the seen points (the joints' push away from them
+    #: and the nearest distance), computed in the graph from the robot's spheres (no parameters).
+    path_clearance: bool = False
+    #: Poses of the straight line it is computed at (each query reads the nearest at or after its time).
+    path_steps: int = 5
+    #: Bounding spheres of the moving links for the push (a fixed count, so a model is rebuilt from
+    #: its config), and of the whole body for the self filter (bounding spheres of the links' own).
+    path_spheres: int = 64
+    path_body_spheres: int = 160
+    #: Points farther than this from the arm do not push (m); points this close to the body at qpos
+    #: are the robot itself (m, the runtime's self-filter margin).
+    path_range_m: float = 0.2
+    path_self_margin_m: float = 0.03
+    #: Each step may also move along the push direction by a distance the decoder sets (a head of
+    #: one output per step): the detour's direction from geometry, its size learned.
+    path_push_head: bool = False
+    #: The push head's starting gain (rad): 0 starts from the decoder's chunk alone; the pushed-line
+    #: baseline's best fixed gain (docs/policy.md) starts from that baseline.
+    path_push_init: float = 0.0
 
     def __post_init__(self) -> None:
         def bad(key: str, why: str) -> InputError:
@@ -130,7 +150,7 @@ class ACTConfig:
 
         for key in ("n_sensors", "n_joints", "chunk", "latent_dim", "dim_model", "n_heads",
                     "dim_feedforward", "n_encoder_layers", "n_decoder_layers", "n_vae_encoder_layers",
-                    "batch_size", "backbone_stem_stride"):
+                    "batch_size", "backbone_stem_stride", "path_steps", "path_spheres", "path_body_spheres"):
             v = getattr(self, key)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise bad(key, f"must be a positive integer, got {v!r}")
@@ -152,9 +172,12 @@ class ACTConfig:
             raise bad("latent_dropout", f"must be in [0, 1), got {self.latent_dropout!r}")
         if self.kl_free_bits < 0:
             raise bad("kl_free_bits", f"must be >= 0, got {self.kl_free_bits!r}")
-        for key in ("collision_weight", "collision_margin_m", "zero_latent_weight", "endpoint_weight"):
+        for key in ("collision_weight", "collision_margin_m", "zero_latent_weight", "endpoint_weight",
+                    "path_self_margin_m"):
             if not isinstance(getattr(self, key), (int, float)) or getattr(self, key) < 0:
                 raise bad(key, f"must be a number >= 0, got {getattr(self, key)!r}")
+        if self.path_push_head and not self.path_clearance:
+            raise bad("path_push_head", "needs the push it moves along: set path_clearance too")
         if self.endpoint_weight > 0 and self.collision_weight == 0:
             raise bad("endpoint_weight", "acts only with the clearance term: set collision_weight > 0 too")
         cw = self.collision_warmup_steps
@@ -167,7 +190,12 @@ class ACTConfig:
             raise bad("sensor_encoder", f"must be one of {', '.join(ENCODERS)}, got {self.sensor_encoder!r}")
         if not isinstance(self.encoder_width, int) or isinstance(self.encoder_width, bool) or self.encoder_width < 1:
             raise bad("encoder_width", f"must be a positive integer, got {self.encoder_width!r}")
-        for key in ("sensor_pose", "zone_points", "predict_delta", "pre_norm", "backbone_maxpool"):
+        if not isinstance(self.path_push_init, (int, float)) or isinstance(self.path_push_init, bool):
+            raise bad("path_push_init", f"must be a number, got {self.path_push_init!r}")
+        if not isinstance(self.path_range_m, (int, float)) or not self.path_range_m > 0:
+            raise bad("path_range_m", f"must be a number > 0, got {self.path_range_m!r}")
+        for key in ("sensor_pose", "zone_points", "predict_delta", "pre_norm", "backbone_maxpool", "path_clearance",
+                    "path_push_head"):
             if not isinstance(getattr(self, key), bool):
                 raise bad(key, f"must be true or false, got {getattr(self, key)!r}")
         if not self.lr > 0 or self.weight_decay < 0 or self.grad_clip < 0:
@@ -182,7 +210,7 @@ class ACTConfig:
     @property
     def needs_kinematics(self) -> bool:
         """Whether the network computes sensor poses from qpos (kinematics.py)."""
-        return self.sensor_pose or self.zone_points
+        return self.sensor_pose or self.zone_points or self.path_clearance
 
     @property
     def image_channels(self) -> int:

@@ -273,6 +273,20 @@ class ACTPolicy(nn.Module):
         self.kinematics = SensorKinematics(m, cfg.image_hw) if cfg.needs_kinematics else None
         self.pose_proj = (nn.Sequential(nn.Linear(9, d), nn.ReLU(), nn.Linear(d, d))
                           if cfg.sensor_pose else None)
+        # Where the straight line meets the seen points, per query step (pathclear.py); buffers set by set_kinematics.
+        self.path = None
+        if cfg.path_clearance:
+            from .pathclear import PathClearance
+
+            self.path = PathClearance(j, cfg.chunk, cfg.path_steps, cfg.path_spheres, cfg.path_body_spheres,
+                                      cfg.path_range_m, cfg.path_self_margin_m)
+            self.path_proj = nn.Sequential(nn.Linear(self.path.features, d), nn.ReLU(), nn.Linear(d, d))
+        # With path_push_head each step may also move along the push by a learned gain (rad), path_push_init at start.
+        self.push_gain = None
+        if cfg.path_push_head:
+            self.push_gain = nn.Linear(d, 1)
+            nn.init.zeros_(self.push_gain.weight)
+            nn.init.constant_(self.push_gain.bias, cfg.path_push_init)
         # What an invalid zone reads as, learned: 0 m is not a distance.
         self.invalid_fill = nn.Parameter(torch.zeros(()))
         self.qpos_proj = nn.Linear(j, d)
@@ -323,16 +337,16 @@ class ACTPolicy(nn.Module):
         """Fill the FK constants for the robot + constellation the data were made with."""
         if self.kinematics is not None:
             self.kinematics.set_from(robot, constellation, self.cfg.image_hw)
+        if self.path is not None:
+            self.path.set_from(robot)
 
-    def sensor_tokens(self, qpos: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def sensor_tokens(self, depth: torch.Tensor, valid: torch.Tensor, pose) -> torch.Tensor:
         """``depth, valid (B, M, H, W)`` -> ``(B, M, D)``: one shared encoder for all sensors,
-        plus (``sensor_pose``) an embedding of each sensor's FK pose at ``qpos``."""
+        plus (``sensor_pose``) an embedding of each sensor's FK pose at ``qpos`` (``pose``: its
+        rotations and translations, None without kinematics)."""
         b, m, h, w = depth.shape
         ok = valid > 0.5
         x = torch.where(ok, (depth - self.depth_mean) / self.depth_std, self.invalid_fill)[:, :, None]
-        pose = None
-        if self.kinematics is not None:
-            pose = self.kinematics(qpos)
         if self.cfg.zone_points:
             pts = self.kinematics.points(depth, *pose) / POSITION_SCALE_M  # (B, M, 3, H, W)
             okf = ok.to(depth.dtype)[:, :, None]
@@ -348,26 +362,46 @@ class ACTPolicy(nn.Module):
         return torch.cat([self.token_embed, self.sensor_embed], dim=0)[None]
 
     def encode_observation(self, qpos, goal, depth, valid) -> torch.Tensor:
-        """The z-independent part: ``(B, 2 + M, D)`` tokens ("act") or encoder memory ("shared")."""
+        """The z-independent part: ``(B, 2 + M, D)`` tokens ("act") or encoder memory ("shared");
+        with ``path_clearance`` followed by the k per-query path embeddings and, with ``path_push_head``, the
+        k push directions (:meth:`decode` splits them off)."""
         q = (qpos - self.qpos_mean) / self.qpos_std
         g = (goal - self.qpos_mean) / self.qpos_std
+        pose = self.kinematics(qpos) if self.kinematics is not None else None
         tokens = torch.cat([self.qpos_proj(q)[:, None], self.goal_proj(g)[:, None],
-                            self.sensor_tokens(qpos, depth, valid)], dim=1)
+                            self.sensor_tokens(depth, valid, pose)], dim=1)
         if self.cfg.layout == "shared":
-            return self.encoder(tokens, self._positions()[:, 1:])
-        return tokens
+            tokens = self.encoder(tokens, self._positions()[:, 1:])
+        if self.path is None:
+            return tokens
+        feat = self.path(qpos, goal, *self.path.points(depth, valid, *pose, self.kinematics.rays))
+        parts = [tokens, self.path_proj(feat)]
+        if self.push_gain is not None:  # the push directions themselves, zero-padded to a token's width
+            parts.append(F.pad(feat[..., :self.cfg.n_joints], (0, self.cfg.dim_model - self.cfg.n_joints)))
+        return torch.cat(parts, dim=1)
 
     def decode(self, context: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """``context (1 or N, T, D)``, ``z (N, Zdim)`` -> normalised chunk ``(N, k, J)``."""
-        n = z.shape[0]
+        n, k = z.shape[0], self.cfg.chunk
+        query_pos = self.query_embed[None]
+        push = None
+        if self.push_gain is not None:  # the push directions ride last
+            context, push = context[:, :-k], context[:, -k:, :self.cfg.n_joints]
+        if self.path is not None:  # then the per-query path embeddings
+            context, path = context[:, :-k], context[:, -k:]
+            query_pos = query_pos + path
+        query_pos = query_pos.expand(n, -1, -1)
         context = context.expand(n, -1, -1)
         pos = self._positions()
         seq = torch.cat([self.z_proj(z)[:, None], context], dim=1)
         memory = self.encoder(seq, pos) if self.cfg.layout == "act" else seq
-        query_pos = self.query_embed[None].expand(n, -1, -1)
         # "act": DETR's zero target; "shared": z also enters every query directly.
         tgt = torch.zeros_like(query_pos) if self.z_query is None else self.z_query(z)[:, None, :].expand_as(query_pos)
-        return self.action_head(self.decoder(tgt, memory, query_pos, pos))
+        h = self.decoder(tgt, memory, query_pos, pos)
+        out = self.action_head(h)
+        if push is not None:  # a learned distance along the push, in the normalised units of the output
+            out = out + self.push_gain(h) * push / self.action_std
+        return out
 
     def predict_normalised(self, qpos, goal, depth, valid, z) -> torch.Tensor:
         return self.decode(self.encode_observation(qpos, goal, depth, valid), z)
@@ -434,7 +468,8 @@ class ACTObjective(nn.Module):
         if p.cfg.latent_dropout > 0 and p.training:
             drop = torch.rand(z.shape[0], 1, device=z.device) < p.cfg.latent_dropout
             z = torch.where(drop, torch.randn_like(z), z)  # a prior sample: nothing about this chunk
-        pred = p.predict_normalised(qpos, goal, depth, valid, z)
+        context = p.encode_observation(qpos, goal, depth, valid)  # once for both decodes below
+        pred = p.decode(context, z)
         target = p.normalise_actions(actions, qpos)
         l1 = (pred.float() - target).abs().mean()
         per_dim = kl_per_dim(mu.float(), logvar.float())
@@ -447,7 +482,7 @@ class ACTObjective(nn.Module):
             from .collision import clearance_hinge, hold_endpoint
 
             # the chunk the runtime sends first (z = 0), tied to imitation by its own L1 ...
-            pred0 = p.predict_normalised(qpos, goal, depth, valid, torch.zeros_like(z))
+            pred0 = p.decode(context, torch.zeros_like(z))
             l1_zero = (pred0.float() - target).abs().mean()
             # ... and its path with the endpoint held at the expert's: the clearance term can bend the
             # path but gains nothing by stopping short (a term on the raw chunk made the policy stand still)

@@ -1,0 +1,148 @@
+"""The path clearance input (policy/pathclear.py): the sphere cover holds the robot, the push is the
+true gradient of its potential, the robot's own body and a blinded view push nothing."""
+
+import numpy as np
+import pytest
+import torch
+
+from armor_runtime.core.errors import InputError
+from armor_runtime.robot.model import RobotModel
+from armor_runtime.sensors.constellation import load_constellation
+from armor_train.policy.configuration_act import preset
+from armor_train.policy.modeling_act import ACTPolicy
+from armor_train.policy.pathclear import PathClearance, _distances, sphere_cover
+
+RANGE = 0.2
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return RobotModel.load()
+
+
+@pytest.fixture(scope="module")
+def clearance(robot):
+    pc = PathClearance(14, 15, 5, 64, 160, RANGE, 0.03).double()
+    pc.set_from(robot)
+    return pc
+
+
+def _pose() -> torch.Tensor:
+    q = torch.zeros(1, 14, dtype=torch.float64)
+    q[0, 3], q[0, 10] = -0.6, -0.6  # elbows bent: the hands in front of the body
+    return q
+
+
+@pytest.mark.parametrize("n, moving", [(48, True), (64, True), (160, False)])
+def test_the_cover_holds_every_sphere_of_its_links(robot, n, moving):
+    cover = sphere_cover(robot, n, moving)
+    assert len(cover) == n
+    sp = robot.spheres
+    keep = robot.moving_links()[sp.link] if moving else np.ones(len(sp.radius), bool)
+    for i in np.flatnonzero(keep):
+        link = robot.link_names[sp.link[i]]
+        inside = [np.linalg.norm(sp.center[i] - c) + sp.radius[i] <= r + 1e-9 for lk, c, r in cover if lk == link]
+        assert any(inside), f"sphere {i} on {link} is outside the cover"
+    if moving:  # no cover sphere on a link no arm joint moves
+        assert {lk for lk, _, _ in cover} <= {robot.link_names[li] for li in np.flatnonzero(robot.moving_links())}
+
+
+def _potential(pc: PathClearance, q: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+    """sum over spheres and points of relu(range - gap)^3 / 3: the push is minus its gradient."""
+    gap = _distances(pc.path.centres(q), points) - pc.path.radius[:, None]
+    gap = torch.where((pc.path.live[:, None] > 0) & ok[:, None], gap, torch.full_like(gap, 1e3))
+    return (torch.relu(RANGE - gap) ** 3 / 3).sum()
+
+
+def test_the_push_is_minus_the_gradient_of_the_potential(clearance):
+    q = _pose()
+    goal = q.clone()
+    goal[0, 0] += 0.3
+    gen = torch.Generator().manual_seed(0)
+    points = (clearance.path.centres(goal) + 0.1 * torch.randn(1, 64, 3, generator=gen, dtype=torch.float64))
+    points = points.reshape(1, -1, 3)
+    ok = torch.ones(1, points.shape[1], dtype=torch.bool)
+    feat = clearance(q, goal, points, ok)  # the last query reads the line's last pose, the goal
+    push = feat[0, -1, :14] * torch.expm1(feat[0, -1, 14]) * 1e-3
+    # the self filter runs at qpos: the same points count in the reference
+    body = _distances(clearance.body.centres(q), points) - clearance.body.radius[:, None]
+    body = torch.where(clearance.body.live[:, None] > 0, body, torch.full_like(body, 1e3))
+    ok = ok & (body.amin(1) > 0.03)
+    eps, ref = 1e-6, torch.zeros(14, dtype=torch.float64)
+    for j in range(14):
+        up, down = goal.clone(), goal.clone()
+        up[0, j] += eps
+        down[0, j] -= eps
+        ref[j] = -(_potential(clearance, up, points, ok) - _potential(clearance, down, points, ok)) / (2 * eps)
+    assert ref.norm() > 1e-2  # the points are near the arm: there is a push to check
+    assert torch.allclose(push, ref, rtol=1e-5, atol=1e-8)
+
+
+def test_the_robot_itself_and_a_blinded_view_push_nothing(clearance):
+    q = _pose()
+    goal = q.clone()
+    goal[0, 1] += 0.4
+    empty = clearance(q, goal, torch.zeros(1, 4, 3, dtype=torch.float64), torch.zeros(1, 4, dtype=torch.bool))
+    assert torch.all(empty[..., :15] == 0) and torch.all(empty[..., 15] == 1)  # nothing within range
+    own = clearance.body.centres(q).reshape(1, -1, 3)  # points inside the body at qpos
+    seen = clearance(q, goal, own, torch.ones(1, own.shape[1], dtype=torch.bool))
+    assert torch.equal(seen, empty)
+    # the same points, seen from another pose, are obstacles in the way
+    other = clearance(q + 0.5, goal, own, torch.ones(1, own.shape[1], dtype=torch.bool))
+    assert other[..., 14].max() > 0
+
+
+def test_points_near_the_path_change_the_chunk(robot):
+    """A model with path clearance reads an obstacle on its way even with its sensor tokens the same:
+    the per-query input moves the chunk; blinded, it is the empty view's."""
+    torch.manual_seed(0)
+    p = ACTPolicy(preset("tiny", n_sensors=40, sensor_encoder="mlp", sensor_pose=True, zone_points=True,
+                         layout="shared", path_clearance=True)).eval()
+    p.set_kinematics(robot, load_constellation(robot=robot))
+    q = _pose().float()
+    goal = q + 0.3
+    z = torch.zeros(1, p.cfg.latent_dim)
+    depth = torch.full((1, 40, 8, 8), 0.3)
+    with torch.no_grad():
+        seen = p(q, goal, depth, torch.ones_like(depth), z)
+        blind = p(q, goal, torch.zeros_like(depth), torch.zeros_like(depth), z)
+        ctx = p.encode_observation(q, goal, depth, torch.ones_like(depth))
+    assert ctx.shape[1] == 2 + 40 + p.cfg.chunk  # tokens, then one path embedding per query
+    assert (seen - blind).abs().max() > 1e-4
+
+
+def test_the_push_head_moves_each_step_along_its_push(robot):
+    """With path_push_head the chunk is the decoder's plus a learned distance along the push: zero at
+    start (the same chunk as without the head), and a gain moves each step along its own direction."""
+    torch.manual_seed(0)
+    cfg = dict(n_sensors=40, sensor_encoder="mlp", sensor_pose=True, zone_points=True, layout="shared",
+               path_clearance=True)
+    plain = ACTPolicy(preset("tiny", **cfg)).eval()
+    head = ACTPolicy(preset("tiny", **cfg, path_push_head=True)).eval()
+    head.load_state_dict(plain.state_dict(), strict=False)
+    c = load_constellation(robot=robot)
+    for p in (plain, head):
+        p.set_kinematics(robot, c)
+    q = _pose().float()
+    goal = q + 0.3
+    depth = torch.full((1, 40, 8, 8), 0.3)
+    args = (q, goal, depth, torch.ones_like(depth), torch.zeros(1, plain.cfg.latent_dim))
+    with torch.no_grad():
+        assert torch.allclose(plain(*args), head(*args))
+        head.push_gain.bias.fill_(0.05)  # 5 cm-ish along every step's push
+        moved = head(*args) - plain(*args)
+        ctx = head.encode_observation(*args[:4])
+    push = ctx[0, -head.cfg.chunk:, :14]
+    assert push.norm(dim=-1).max() > 0.5  # points in the way: unit directions
+    assert torch.allclose(moved[0], 0.05 * push, atol=1e-5)
+
+
+def test_path_settings_are_checked():
+    with pytest.raises(InputError, match="path_range_m"):
+        preset("tiny", path_clearance=True, path_range_m=0.0)
+    with pytest.raises(InputError, match="path_push_head"):
+        preset("tiny", path_push_head=True)
+    with pytest.raises(InputError, match="path_push_init"):
+        preset("tiny", path_clearance=True, path_push_head=True, path_push_init="far")
+    head = ACTPolicy(preset("tiny", path_clearance=True, path_push_head=True, path_push_init=0.3)).push_gain
+    assert torch.all(head.weight == 0) and head.bias.item() == pytest.approx(0.3)  # starts at the fixed gain

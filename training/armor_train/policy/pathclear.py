@@ -1,0 +1,190 @@
+"""Where the straight line to the goal runs into what the sensors see: a per-step input for the decoder.
+
+Measured on generator-v5 data (docs/policy.md, gate A): the ``small`` policy, given the zone points
+in the base frame, hardly reads its images (blinded, it imitates about as well), so no loss on its
+output could make it go round what it sees. What it would have to learn first is the robot's own
+geometry: which of the 2 560 points lie near the arm along the way, and which joints move the arm
+away from them. That is fixed geometry, not something to learn from 5 000 rows, so the network
+computes it (buffers, no parameters; exported with the graph, the ONNX contract unchanged):
+
+- the zone points, each **2 x 2 block of zones as one point** at its nearest depth (2 560 points
+  would make the feature cost more than the rest of the network);
+- a **body cover**: each link's collision spheres (``RobotModel.spheres``) grouped into a few
+  bounding spheres (:func:`sphere_cover`), so the count is fixed by the config, not by the robot;
+- **self filter**: zone points within ``self_margin`` of the body at ``qpos`` are the robot's own
+  arm or torso in front of a sensor (the runtime's perception removes them the same way) and drop out;
+- along the **straight joint-space line** from ``qpos`` to the goal (the chunk the gates compare
+  with), at ``steps`` poses: each moving sphere's push away from the points within ``range_m``
+  (``sum_p relu(range - d)^2`` unit vectors) mapped to the joints through the sphere's Jacobian
+  (each joint's axis and origin from the same unrolled forward kinematics), ``g_t (J,)``; and the smallest
+  distance from the arm to a point, ``d_t``.
+
+The decoder's query for step ``i`` gets ``[g_t / |g_t|, log(1 + |g_t| / 1e-3), d_t / range]`` of the
+nearest of those poses through a learned projection. Blinded (every zone invalid) the feature says
+"nothing in the way", so what the network makes of it shows in the blind gap. A local push, not a
+plan: which side to pass on is still the network's to learn.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from armor_runtime.robot.model import RobotModel
+
+from .kinematics import MAX_CHAIN, chain_poses, link_chains
+
+#: Scale of the push magnitude in the feature (its log is taken).
+_PUSH_SCALE = 1e-3
+
+
+def sphere_cover(robot: RobotModel, n: int, moving: bool) -> list[tuple[str, np.ndarray, float]]:
+    """At most ``n`` bounding spheres ``(link, centre in the link frame, radius)`` that contain every
+    collision sphere of the robot's links (``moving``: only the links an arm joint moves; else all).
+
+    Each link starts with one bounding sphere; the spare ones go, one at a time, to the link whose
+    largest bounding sphere is the fattest. A link's spheres are split around farthest-point seeds,
+    and each group's bounding sphere (about its seed) contains its members."""
+    sp = robot.spheres
+    keep = robot.moving_links()[sp.link] if moving else np.ones(len(sp.radius), bool)
+    links = sorted({int(x) for x in sp.link[keep]})
+    if n < len(links):
+        raise ValueError(f"sphere cover: {n} spheres for {len(links)} links")
+    groups = [_split(sp.center[sp.link == li], sp.radius[sp.link == li], 1) for li in links]
+    for _ in range(n - len(links)):
+        worst = max(range(len(groups)), key=lambda g: (len(groups[g][0]) < groups[g][2], max(groups[g][1])))
+        c, r = sp.center[sp.link == links[worst]], sp.radius[sp.link == links[worst]]
+        if len(groups[worst][0]) >= len(c):
+            break  # every sphere of every link is its own bounding sphere already
+        groups[worst] = _split(c, r, len(groups[worst][0]) + 1)
+    return [(robot.link_names[li], centre, rad)
+            for li, (cs, rs, _) in zip(links, groups) for centre, rad in zip(cs, rs)]
+
+
+def _split(c: np.ndarray, r: np.ndarray, m: int) -> tuple[list[np.ndarray], list[float], int]:
+    """``m`` bounding spheres about farthest-point seeds of the spheres ``c, r``: centres, radii, and
+    how many spheres there are to split."""
+    seeds = [int(np.argmax(r))]
+    for _ in range(m - 1):
+        seeds.append(int(np.argmax(np.min(np.linalg.norm(c[:, None] - c[seeds][None], axis=-1), axis=1))))
+    owner = np.argmin(np.linalg.norm(c[:, None] - c[seeds][None], axis=-1), axis=1)
+    rad = [float(np.max(np.linalg.norm(c[owner == g] - c[s], axis=-1) + r[owner == g])) for g, s in enumerate(seeds)]
+    return [c[s].astype(float) for s in seeds], rad, len(c)
+
+
+class _Cover(nn.Module):
+    """A fixed number of spheres on the robot's links: ``centres(q (N, J)) -> (N, S, 3)``. Padding
+    slots have radius -1 and ``live`` 0."""
+
+    def __init__(self, n: int):
+        super().__init__()
+        eye = torch.eye(4)
+        self.register_buffer("a", eye.repeat(n, MAX_CHAIN, 1, 1))
+        self.register_buffer("b", torch.zeros(n, MAX_CHAIN, 4, 4))
+        self.register_buffer("c", torch.zeros(n, MAX_CHAIN, 4, 4))
+        self.register_buffer("qidx", torch.zeros(n, MAX_CHAIN, dtype=torch.long))
+        self.register_buffer("mount", eye.repeat(n, 1, 1))
+        self.register_buffer("radius", -torch.ones(n))
+        self.register_buffer("live", torch.zeros(n))
+
+    def set_from(self, robot: RobotModel, spheres: list[tuple[str, np.ndarray, float]]) -> None:
+        k = link_chains(robot, [(link, np.eye(3), centre, f"sphere on {link}") for link, centre, _ in spheres])
+        s = len(spheres)
+        with torch.no_grad():
+            for name in ("a", "b", "c", "mount"):
+                getattr(self, name)[:s] = torch.as_tensor(k[name], dtype=torch.float32)
+            self.qidx[:s] = torch.as_tensor(k["qidx"])
+            self.qidx[s:] = robot.n_joints  # padding reads the constant-zero joint
+            self.radius[:s] = torch.as_tensor([r for _, _, r in spheres], dtype=torch.float32)
+            self.live[:s] = 1.0
+
+    def centres(self, q: torch.Tensor) -> torch.Tensor:
+        return chain_poses(q, self.a, self.b, self.c, self.qidx, self.mount)[..., :3, 3]
+
+
+def _distances(centres: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """``|c - p|`` for ``centres (B, S, 3)`` and ``points (B, P, 3)``: ``(B, S, P)`` (one matrix
+    product, not a ``(B, S, P, 3)`` difference)."""
+    sq = ((centres * centres).sum(-1)[..., None] + (points * points).sum(-1)[:, None]
+          - 2 * centres @ points.transpose(1, 2))
+    return sq.clamp_min(1e-10).sqrt()
+
+
+class PathClearance(nn.Module):
+    """``qpos, goal (B, J)``, ``points (B, P, 3)`` m, ``ok (B, P)`` -> ``(B, chunk, J + 2)`` (see top)."""
+
+    def __init__(self, n_joints: int, chunk: int, steps: int, n_path: int, n_body: int, range_m: float,
+                 self_margin_m: float):
+        super().__init__()
+        self.n_joints, self.chunk, self.steps = n_joints, chunk, steps
+        self.range, self.self_margin = float(range_m), float(self_margin_m)
+        self.path = _Cover(n_path)
+        self.body = _Cover(n_body)
+        # each arm joint's child link (its axis and origin in the base frame give the spheres' Jacobians)
+        self.joints = _Cover(n_joints)
+        self.register_buffer("axis", torch.zeros(n_joints, 3))
+        self.register_buffer("moves", torch.zeros(n_path, n_joints))  # which joints move which sphere
+        # query i reads the nearest pose of the line at or after its own time
+        self.register_buffer("query_step", torch.as_tensor(
+            np.minimum(steps - 1, np.ceil((np.arange(chunk) + 1) * steps / chunk).astype(int) - 1)), persistent=False)
+
+    @property
+    def features(self) -> int:
+        return self.n_joints + 2
+
+    def set_from(self, robot: RobotModel) -> None:
+        self.path.set_from(robot, sphere_cover(robot, self.path.radius.numel(), moving=True))
+        self.body.set_from(robot, sphere_cover(robot, self.body.radius.numel(), moving=False))
+        joints = [robot.urdf.joints[name] for name in robot.joint_names]
+        self.joints.set_from(robot, [(jt.child, np.zeros(3), 0.0) for jt in joints])
+        with torch.no_grad():
+            self.axis.copy_(torch.as_tensor(np.array([jt.axis for jt in joints]), dtype=torch.float32))
+            chain = torch.where(self.path.b.abs().sum((-1, -2)) > 0, self.path.qidx, robot.n_joints)
+            self.moves.copy_(nn.functional.one_hot(chain, robot.n_joints + 1).amax(1)[:, :-1].float()
+                             * self.path.live[:, None])
+
+    def points(self, depth: torch.Tensor, valid: torch.Tensor, rot: torch.Tensor, trans: torch.Tensor,
+               rays: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each 2 x 2 block of zones as one point at its nearest valid depth along the block's mean ray
+        (a quarter of the points, each on the near side of what its zones saw): ``(B, P, 3)`` in the base
+        frame and ``ok (B, P)``. ``rays (H*W, 3)`` at z = 1 (``SensorKinematics.rays``)."""
+        b, m, h, w = depth.shape
+        hp, wp = h // 2, w // 2
+        far = torch.where(valid > 0.5, depth, torch.full_like(depth, 1e3))[:, :, :2 * hp, :2 * wp]
+        near = far.reshape(b, m, hp, 2, wp, 2).amin((3, 5))  # (B, M, hp, wp)
+        ray = rays.reshape(h, w, 3)[:2 * hp, :2 * wp].reshape(hp, 2, wp, 2, 3).mean((1, 3))
+        ray = (ray / ray[..., 2:]).reshape(-1, 3)  # z = 1 again
+        ok = near < 1e2
+        local = torch.where(ok, near, torch.zeros_like(near)).reshape(b, m, -1, 1) * ray  # (B, M, Z', 3)
+        world = local @ rot.transpose(-1, -2) + trans[:, :, None, :]
+        return world.reshape(b, -1, 3), ok.reshape(b, -1)
+
+    def forward(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+        b, j, t = qpos.shape[0], self.n_joints, self.steps
+        # the robot's own body in front of a sensor is not an obstacle
+        body = _distances(self.body.centres(qpos), points) - self.body.radius[:, None]  # (B, Sb, P)
+        body = torch.where(self.body.live[:, None] > 0, body, torch.full_like(body, 1e3))
+        ok = ok & (body.amin(1) > self.self_margin)
+        # the straight line's poses
+        s = torch.arange(1, t + 1, dtype=qpos.dtype, device=qpos.device) / t
+        line = (qpos[:, None] + s[None, :, None] * (goal - qpos)[:, None]).reshape(-1, j)  # (B*T, J)
+        base = self.path.centres(line).reshape(b, -1, 3)  # (B, T*S, 3)
+        dist = _distances(base, points)  # (B, T*S, P)
+        gap = dist - self.path.radius.repeat(t)[:, None]
+        live = (self.path.live.repeat(t)[:, None] > 0) & ok[:, None]
+        gap = torch.where(live, gap, torch.full_like(gap, 1e3))
+        w = torch.relu(self.range - gap) ** 2 / dist  # (B, T*S, P): weight of each point's unit vector
+        force = (base * w.sum(-1, keepdim=True) - w @ points).reshape(b * t, -1, 3)  # sum_p w (c - p)
+        # to the joints: d c / d q_j = axis_j x (c - origin_j) for the joints that move the sphere, so
+        # g_j = axis_j . (sum_s c_s x F_s - origin_j x sum_s F_s) over those spheres
+        frames = chain_poses(line, self.joints.a, self.joints.b, self.joints.c, self.joints.qidx, self.joints.mount)
+        axis = (frames[..., :3, :3] @ self.axis[..., None])[..., 0]  # (B*T, J, 3)
+        origin = frames[..., :3, 3]
+        moment = self.moves.t() @ torch.linalg.cross(base.reshape(b * t, -1, 3), force)  # (B*T, J, 3)
+        total = self.moves.t() @ force
+        g = (axis * (moment - torch.linalg.cross(origin, total))).sum(-1).reshape(b, t, j)
+        size = g.norm(dim=-1, keepdim=True)
+        near = gap.reshape(b, t, -1).amin(-1, keepdim=True).clamp(-0.5 * self.range, self.range) / self.range
+        feat = torch.cat([g / (size + 1e-9), torch.log1p(size / _PUSH_SCALE), near], dim=-1)  # (B, T, J + 2)
+        return feat[:, self.query_step]
