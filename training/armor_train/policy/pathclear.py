@@ -20,9 +20,9 @@ computes it (buffers, no parameters; exported with the graph, the ONNX contract 
   distance from the arm to a point, ``d_t``.
 
 The decoder's query for step ``i`` gets ``[g_t / |g_t|, log(1 + |g_t| / 1e-3), d_t / range]`` of the
-nearest of those poses through a learned projection. Blinded (every zone invalid) the feature says
-"nothing in the way", so what the network makes of it shows in the blind gap. A local push, not a
-plan: which side to pass on is still the network's to learn.
+first of those poses at or after its own time, through a learned projection. Blinded (every zone
+invalid) the feature says "nothing in the way", so what the network makes of it shows in the blind
+gap. A local push, not a plan: which side to pass on is still the network's to learn.
 """
 
 from __future__ import annotations
