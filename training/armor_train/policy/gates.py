@@ -68,14 +68,13 @@ def _collide(sim, scene_json: list[str], qpos: np.ndarray, chunks: np.ndarray) -
     return out
 
 
-def pushed_line(policy: ACTPolicy, qpos, goal, depth, valid, gain: float) -> torch.Tensor:
-    """The straight line moved by ``gain`` (rad) along the path clearance's push at every step
-    (policy/pathclear.py, the policy's own fixed geometry, none of its learned weights): the baseline
-    that exposes a push head which learned nothing beyond a constant gain."""
+def push_directions(policy: ACTPolicy, qpos, goal, depth, valid) -> torch.Tensor:
+    """The path clearance's push direction at every step ``(B, k, J)`` (policy/pathclear.py: the
+    policy's fixed geometry, none of its learned weights). The straight line moved by a fixed gain
+    along it is the baseline that exposes a push head which learned nothing beyond a constant gain."""
     pose = policy.kinematics(qpos)
     feat = policy.path(qpos, goal, *policy.path.points(depth, valid, *pose, policy.kinematics.rays))
-    s = torch.arange(1, policy.cfg.chunk + 1, dtype=qpos.dtype, device=qpos.device)[None, :, None] / policy.cfg.chunk
-    return qpos[:, None] + s * (goal - qpos)[:, None] + gain * feat[..., :policy.cfg.n_joints]
+    return feat[..., :policy.cfg.n_joints]
 
 
 @torch.no_grad()
@@ -83,7 +82,7 @@ def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: 
                   sim=None, admitter=None, push_gains: tuple[float, ...] = ()) -> dict:
     """The gate figures on up to ``limit`` avoidance rows of ``ds`` for the policy (z = 0), the policy
     blinded and the straight line; with ``push_gains`` (a policy with path clearance) also the line
-    pushed by each fixed gain (:func:`pushed_line`, as ``push_<gain>``). ``sim``, ``admitter``: reuse
+    pushed by each fixed gain along :func:`push_directions` (as ``push_<gain>``). ``sim``, ``admitter``: reuse
     across calls (built once if None)."""
     from ..admission import Admitter, rig_constellation
     from ..sim.simulator import Simulator
@@ -99,11 +98,13 @@ def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: 
     args = [b[k].to(dev) for k in ("qpos", "goal", "depth", "valid")]
     seen = policy(*args, z).double().cpu().numpy()
     blind = policy(args[0], args[1], torch.zeros_like(args[2]), torch.zeros_like(args[3]), z).double().cpu().numpy()
-    pushed = {f"push_{g:g}": pushed_line(policy, *args, g).double().cpu().numpy()
-              for g in (push_gains if getattr(policy, "path", None) is not None else ())}
+    push = None
+    if push_gains and getattr(policy, "path", None) is not None:
+        push = push_directions(policy, *args).double().cpu().numpy()
     policy.train(was)
     qpos, goal = b["qpos"].double().numpy(), b["goal"].double().numpy()
     line = straight(qpos, goal, seen.shape[1])
+    pushed = {} if push is None else {f"push_{g:g}": line + g * push for g in push_gains}
     sim = sim or Simulator(exo=False)
     if admitter is None:
         admitter = Admitter(robot, rig_constellation(robot, rig, tuple(ds.depth.shape[-2:])))
