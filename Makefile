@@ -25,8 +25,11 @@ $(NODE_STAMP): package.json package-lock.json
 
 setup: $(STAMP) $(NODE_STAMP)
 
+# The suite runs on up to four workers (one per core); each test module stays on one worker, so a
+# module's fixtures are built once. `make test PYTEST_WORKERS=0` runs it in this process instead.
+PYTEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); [ $$n -gt 4 ] && n=4; echo $$n)
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadscope
 
 lint: setup
 	$(BIN)/ruff check .

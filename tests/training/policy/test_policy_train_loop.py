@@ -102,7 +102,7 @@ def test_kl_warmup_and_free_bits():
     b = {"qpos": torch.zeros(8, 14), "goal": torch.zeros(8, 14), "depth": torch.ones(8, 4, 8, 8),
          "valid": torch.ones(8, 4, 8, 8), "actions": torch.zeros(8, 5, 14)}
     out = ACTObjective(p)(**b, beta=1.0)
-    assert float(out["loss"] - out["l1"]) == pytest.approx(10.0 * 32)  # every dimension at the floor
+    assert float((out["loss"] - out["l1"]).detach()) == pytest.approx(10.0 * 32)  # every dimension at the floor
     out["loss"].backward()
     assert float(p.vae_head.weight.grad.abs().sum()) > 0  # L1 still trains the encoder ...
     p.zero_grad()

@@ -160,15 +160,17 @@ class PathClearance(nn.Module):
         world = local @ rot.transpose(-1, -2) + trans[:, :, None, :]
         return world.reshape(b, -1, 3), ok.reshape(b, -1)
 
-    def forward(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
-        b, j, t = qpos.shape[0], self.n_joints, self.steps
-        # the robot's own body in front of a sensor is not an obstacle
+    def visible(self, qpos: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+        """``ok`` less the points on the robot's own body at ``qpos`` (not obstacles)."""
         body = _distances(self.body.centres(qpos), points) - self.body.radius[:, None]  # (B, Sb, P)
         body = torch.where(self.body.live[:, None] > 0, body, torch.full_like(body, 1e3))
-        ok = ok & (body.amin(1) > self.self_margin)
-        # the straight line's poses
-        s = torch.arange(1, t + 1, dtype=qpos.dtype, device=qpos.device) / t
-        line = (qpos[:, None] + s[None, :, None] * (goal - qpos)[:, None]).reshape(-1, j)  # (B*T, J)
+        return ok & (body.amin(1) > self.self_margin)
+
+    def push(self, poses: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """At each of ``poses (B, T, J)``: the joints' push ``g (B, T, J)`` off the visible points and the
+        smallest gap from the arm to one ``(B, T)`` m (``1e3`` where no point is near)."""
+        b, t, j = poses.shape
+        line = poses.reshape(-1, j)
         base = self.path.centres(line).reshape(b, -1, 3)  # (B, T*S, 3)
         dist = _distances(base, points)  # (B, T*S, P)
         gap = dist - self.path.radius.repeat(t)[:, None]
@@ -184,7 +186,17 @@ class PathClearance(nn.Module):
         moment = self.moves.t() @ torch.linalg.cross(base.reshape(b * t, -1, 3), force)  # (B*T, J, 3)
         total = self.moves.t() @ force
         g = (axis * (moment - torch.linalg.cross(origin, total))).sum(-1).reshape(b, t, j)
+        return g, gap.reshape(b, t, -1).amin(-1)
+
+    def line(self, qpos: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """The straight line's ``steps`` poses after ``qpos`` ``(B, T, J)``, the last at the goal."""
+        s = torch.arange(1, self.steps + 1, dtype=qpos.dtype, device=qpos.device) / self.steps
+        return qpos[:, None] + s[None, :, None] * (goal - qpos)[:, None]
+
+    def forward(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+        ok = self.visible(qpos, points, ok)
+        g, gap = self.push(self.line(qpos, goal), points, ok)
         size = g.norm(dim=-1, keepdim=True)
-        near = gap.reshape(b, t, -1).amin(-1, keepdim=True).clamp(-0.5 * self.range, self.range) / self.range
+        near = gap[..., None].clamp(-0.5 * self.range, self.range) / self.range
         feat = torch.cat([g / (size + 1e-9), torch.log1p(size / _PUSH_SCALE), near], dim=-1)  # (B, T, J + 2)
         return feat[:, self.query_step]
