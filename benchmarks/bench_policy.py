@@ -2,7 +2,8 @@
 
 Inference: ``small`` and ``full``, both layouts (``act``: the observation is re-encoded for
 each of N candidates; ``shared``: encoded once), and ``small`` shared with the path clearance input
-(policy/pathclear.py: computed once per observation, not per candidate), N = 1 and N = 32, median and p90 ms. The
+(policy/pathclear.py: computed once per observation, not per candidate), alone and with the path bent
+in 8 steps and the push head, N = 1 and N = 32, median and p90 ms. The
 weights are random: speed does not depend on their values. Budgets (the paper's RTX 4090
 anchor, ARMOR Sec. IV): 50 ms for one pass, 240 ms for N candidates with ranking; the
 planner's ranker needs part of the 240 ms, so the N = 32 policy call is held to 200 ms.
@@ -40,6 +41,16 @@ BUDGET_ONE_PASS_S = 0.050  # paper: 50 ms per pass (RTX 4090)
 BUDGET_N32_S = 0.200  # paper: 240 ms with ranking; leave 40 ms for the ranker
 
 
+#: The path clearance input alone, and with the bent path and its push head (policy/pathclear.py).
+PATH = {"path_clearance": True}
+BENT = {"path_clearance": True, "path_bend_steps": 8, "path_push_head": True}
+
+
+def _label(extra: dict) -> str:
+    bend = extra.get("path_bend_steps")
+    return f"path clearance, bent {bend} steps" if bend else "path clearance"
+
+
 def _export(cfg, directory: Path) -> Path:
     policy = ACTPolicy(cfg)
     robot = RobotModel.load()
@@ -54,7 +65,7 @@ def _export(cfg, directory: Path) -> Path:
 
 
 def bench_inference(name: str, directory: Path) -> None:
-    variants = [("act", {}), ("shared", {})] + ([("shared", {"path_clearance": True})] if name == "small" else [])
+    variants = [("act", {}), ("shared", {})] + ([("shared", PATH), ("shared", BENT)] if name == "small" else [])
     for layout, extra in variants:
         cfg = preset(name, layout=layout, **extra)
         path, policy = _export(cfg, directory)
@@ -68,7 +79,7 @@ def bench_inference(name: str, directory: Path) -> None:
             t = time_calls(lambda feeds=feeds, sess=sess: sess.run(["actions"], feeds), repeat=repeat, warmup=2,
                            min_seconds=0.0)
             budget = BUDGET_ONE_PASS_S if n == 1 else BUDGET_N32_S
-            label = f"{layout} + path clearance" if extra else layout
+            label = f"{layout} + {_label(extra)}" if extra else layout
             report(f"ORT CPU {name:5s} layout {label:6s} N={n:2d}", t, budget)
 
 
@@ -100,7 +111,7 @@ def bench_training(name: str = "small", batch: int = 32, steps: int = 6, **extra
         policy.set_kinematics(robot, load_constellation(robot=robot))
     objective = ACTObjective(policy)
     med = median_train_step(policy, objective, cfg, batch, steps, invalid_share=0.0)
-    label = f"{name} + path clearance" if extra.get("path_clearance") else name
+    label = f"{name} + {_label(extra)}" if extra else name
     print(f"train {label} batch {batch} (torch {torch.get_num_threads()} threads): median step {med * 1e3:.0f} ms = "
           f"{batch / med:.0f} samples/s")
 
@@ -111,4 +122,5 @@ def main() -> None:
         for name in names:
             bench_inference(name, Path(d))
     bench_training("small")
-    bench_training("small", path_clearance=True)
+    bench_training("small", **PATH)
+    bench_training("small", **BENT)

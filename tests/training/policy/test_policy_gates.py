@@ -57,20 +57,22 @@ def test_an_untrained_policy_fails_the_gates(val):
     assert not all(ok for _, _, ok in gate_verdict(g, 0.0, "A").values())
 
 
-def test_the_pushed_line_baseline(val):
-    """Gain 0 is the straight line itself; a gain along the path clearance's push moves it off the
-    blockers the line crosses (fewer of its chunks collide)."""
+@pytest.mark.parametrize("bend, kind, gain", [(0, "push", 0.3), (8, "bent", 1.0)])
+def test_the_pushed_line_baseline(val, bend, kind, gain):
+    """Gain 0 is the straight line itself; a gain along the path clearance's push (or along the bent
+    path's displacement) moves it off the blockers the line crosses (fewer of its chunks collide)."""
     from armor_runtime.sensors.constellation import load_constellation
 
     robot = RobotModel.load()
     cfg = preset("tiny", n_sensors=40, chunk=val.attrs["chunk"], sensor_encoder="mlp", layout="shared",
-                 path_clearance=True)
+                 path_clearance=True, path_bend_steps=bend)
     policy = ACTPolicy(cfg)
     policy.set_kinematics(robot, load_constellation(robot=robot))
     policy.set_stats(compute_stats(val, cfg.predict_delta))
-    g = gate_measures(policy, val, robot, limit=40, push_gains=(0.0, 0.3))
-    assert g["push_0"] == pytest.approx(g["straight"], abs=1e-6)  # float32 against float64
-    assert g["push_0.3"]["collide"] < g["straight"]["collide"]
+    g = gate_measures(policy, val, robot, limit=40, push_gains=(0.0, gain))
+    assert g[f"{kind}_0"] == pytest.approx(g["straight"], abs=1e-6)  # float32 against float64
+    assert g[f"{kind}_{gain:g}"]["collide"] < g["straight"]["collide"]
+    assert g[f"{kind}_{gain:g}"]["admitted"] > g["straight"]["admitted"]
 
 
 def test_progress():

@@ -1,5 +1,6 @@
 """The path clearance input (policy/pathclear.py): the sphere cover holds the robot, the push is the
-true gradient of its potential, the robot's own body and a blinded view push nothing."""
+true gradient of its potential, the robot's own body and a blinded view push nothing, and the bent
+path descends that potential with the goal held."""
 
 import numpy as np
 import pytest
@@ -62,7 +63,7 @@ def test_the_push_is_minus_the_gradient_of_the_potential(clearance):
     points = (clearance.path.centres(goal) + 0.1 * torch.randn(1, 64, 3, generator=gen, dtype=torch.float64))
     points = points.reshape(1, -1, 3)
     ok = torch.ones(1, points.shape[1], dtype=torch.bool)
-    feat = clearance(q, goal, points, ok)  # the last query reads the line's last pose, the goal
+    feat, _ = clearance(q, goal, points, ok)  # the last query reads the line's last pose, the goal
     push = feat[0, -1, :14] * torch.expm1(feat[0, -1, 14]) * 1e-3
     # the self filter runs at qpos: the same points count in the reference
     body = _distances(clearance.body.centres(q), points) - clearance.body.radius[:, None]
@@ -82,13 +83,13 @@ def test_the_robot_itself_and_a_blinded_view_push_nothing(clearance):
     q = _pose()
     goal = q.clone()
     goal[0, 1] += 0.4
-    empty = clearance(q, goal, torch.zeros(1, 4, 3, dtype=torch.float64), torch.zeros(1, 4, dtype=torch.bool))
+    empty, _ = clearance(q, goal, torch.zeros(1, 4, 3, dtype=torch.float64), torch.zeros(1, 4, dtype=torch.bool))
     assert torch.all(empty[..., :15] == 0) and torch.all(empty[..., 15] == 1)  # nothing within range
     own = clearance.body.centres(q).reshape(1, -1, 3)  # points inside the body at qpos
-    seen = clearance(q, goal, own, torch.ones(1, own.shape[1], dtype=torch.bool))
+    seen, _ = clearance(q, goal, own, torch.ones(1, own.shape[1], dtype=torch.bool))
     assert torch.equal(seen, empty)
     # the same points, seen from another pose, are obstacles in the way
-    other = clearance(q + 0.5, goal, own, torch.ones(1, own.shape[1], dtype=torch.bool))
+    other, _ = clearance(q + 0.5, goal, own, torch.ones(1, own.shape[1], dtype=torch.bool))
     assert other[..., 14].max() > 0
 
 
@@ -111,6 +112,14 @@ def test_points_near_the_path_change_the_chunk(robot):
     assert (seen - blind).abs().max() > 1e-4
 
 
+def _near_view(latent_dim: int):
+    """qpos, a goal 0.3 rad away, every zone at 0.3 m, and the policy's arguments for them (z = 0)."""
+    q = _pose().float()
+    goal = q + 0.3
+    depth = torch.full((1, 40, 8, 8), 0.3)
+    return q, goal, depth, (q, goal, depth, torch.ones_like(depth), torch.zeros(1, latent_dim))
+
+
 def test_the_push_head_moves_each_step_along_its_push(robot):
     """With path_push_head the chunk is the decoder's plus a learned distance along the push: zero at
     start (the same chunk as without the head), and a gain moves each step along its own direction."""
@@ -123,10 +132,7 @@ def test_the_push_head_moves_each_step_along_its_push(robot):
     c = load_constellation(robot=robot)
     for p in (plain, head):
         p.set_kinematics(robot, c)
-    q = _pose().float()
-    goal = q + 0.3
-    depth = torch.full((1, 40, 8, 8), 0.3)
-    args = (q, goal, depth, torch.ones_like(depth), torch.zeros(1, plain.cfg.latent_dim))
+    q, goal, depth, args = _near_view(plain.cfg.latent_dim)
     with torch.no_grad():
         assert torch.allclose(plain(*args), head(*args))
         head.push_gain.bias.fill_(0.05)  # 5 cm-ish along every step's push
@@ -137,6 +143,72 @@ def test_the_push_head_moves_each_step_along_its_push(robot):
     assert torch.allclose(moved[0], 0.05 * push, atol=1e-5)
 
 
+def test_the_bent_path_descends_the_potential_and_keeps_the_goal(robot):
+    """``bend_steps`` fixed steps along the push lower the push's potential at every pose that had one,
+    leave the goal pose where it was, reach the chunk through the displacement (exact when the chunk
+    has one step per pose), and with nothing seen leave the straight line as it is."""
+    pc = PathClearance(14, 5, 5, 64, 160, RANGE, 0.03, bend_steps=6, bend_rad=0.05).double()
+    pc.set_from(robot)
+    q = _pose()
+    goal = q.clone()
+    goal[0, 0] += 0.4
+    gen = torch.Generator().manual_seed(1)
+    points = pc.path.centres(pc.line(q, goal)[:, 2]) + 0.08 * torch.randn(1, 64, 3, generator=gen, dtype=torch.float64)
+    ok = pc.visible(q, points, torch.ones(1, 64, dtype=torch.bool))
+    straight, bent = pc.line(q, goal), pc.bend(q, goal, points, ok)
+    assert torch.equal(bent[:, -1], goal)
+    before = torch.stack([_potential(pc, straight[:, t], points, ok) for t in range(5)])
+    after = torch.stack([_potential(pc, bent[:, t], points, ok) for t in range(5)])
+    had = before[:-1] > 0  # the goal pose (last) is held
+    assert before[2] > 0 and torch.all(after[:-1][had] < before[:-1][had])
+    feat, push = pc(q, goal, points, torch.ones(1, 64, dtype=torch.bool))
+    assert feat.shape == (1, 5, 14 + 2 + 14)
+    assert torch.allclose(push, bent - straight) and torch.allclose(feat[..., 16:], push / (6 * 0.05))
+    unseen = torch.zeros_like(ok)  # every zone invalid
+    _, none = pc(q, goal, points, unseen)
+    assert torch.all(none == 0) and torch.equal(pc.bend(q, goal, points, unseen), straight)
+
+
+def test_the_bent_path_reaches_a_longer_chunk_linearly(robot):
+    """With fewer poses than chunk steps, step i gets the displacement interpolated at its time (0 at
+    qpos, the goal's 0 at the end)."""
+    pc = PathClearance(14, 15, 5, 64, 160, RANGE, 0.03, bend_steps=3).double()
+    pc.set_from(robot)
+    q = _pose()
+    goal = q + 0.3
+    points = pc.path.centres(pc.line(q, goal)[:, 1]) + 0.05
+    _, push = pc(q, goal, points, torch.ones(1, points.shape[1], dtype=torch.bool))
+    d = pc.bend(q, goal, points, pc.visible(q, points, torch.ones(1, points.shape[1], dtype=torch.bool)))
+    d = torch.cat([torch.zeros(1, 1, 14, dtype=d.dtype), d - pc.line(q, goal)], 1)  # at t = 0, 1/5, ..., 1
+    assert push.abs().max() > 0
+    for i in range(15):
+        t = (i + 1) / 15 * 5
+        lo = int(np.floor(t - 1e-9))
+        ref = d[0, lo] + (t - lo) * (d[0, min(lo + 1, 5)] - d[0, lo])
+        assert torch.allclose(push[0, i], ref, atol=1e-12), i
+    assert torch.all(push[0, -1] == 0)
+
+
+def test_the_push_head_on_a_bent_path_starts_at_the_bent_line(robot):
+    """path_push_init 1.0 with bend steps: the chunk is the decoder's plus the bent path's displacement."""
+    torch.manual_seed(0)
+    cfg = dict(n_sensors=40, sensor_encoder="mlp", sensor_pose=True, zone_points=True, layout="shared",
+               path_clearance=True, path_bend_steps=4)
+    head = ACTPolicy(preset("tiny", **cfg, path_push_head=True, path_push_init=1.0)).eval()
+    c = load_constellation(robot=robot)
+    head.set_kinematics(robot, c)
+    q, goal, depth, args = _near_view(head.cfg.latent_dim)
+    with torch.no_grad():
+        moved = head(*args)
+        head.push_gain.bias.fill_(0.0)
+        plain = head(*args)
+        points, ok = head.path.points(depth, torch.ones_like(depth), *head.kinematics(q), head.kinematics.rays)
+        bent = head.path.bend(q, goal, points, head.path.visible(q, points, ok))
+    shift = head.path.interp @ (bent - head.path.line(q, goal))
+    assert shift.abs().max() > 1e-2 and torch.allclose(moved - plain, shift, atol=1e-5)
+    assert torch.allclose((moved - plain)[0, -1], torch.zeros(14), atol=1e-5)  # the goal pose is held
+
+
 def test_path_settings_are_checked():
     with pytest.raises(InputError, match="path_range_m"):
         preset("tiny", path_clearance=True, path_range_m=0.0)
@@ -144,5 +216,35 @@ def test_path_settings_are_checked():
         preset("tiny", path_push_head=True)
     with pytest.raises(InputError, match="path_push_init"):
         preset("tiny", path_clearance=True, path_push_head=True, path_push_init="far")
+    with pytest.raises(InputError, match="path_bend_steps"):
+        preset("tiny", path_bend_steps=3)
+    with pytest.raises(InputError, match="path_bend_steps"):
+        preset("tiny", path_clearance=True, path_bend_steps=-1)
+    with pytest.raises(InputError, match="path_bend_rad"):
+        preset("tiny", path_clearance=True, path_bend_steps=2, path_bend_rad=0)
     head = ACTPolicy(preset("tiny", path_clearance=True, path_push_head=True, path_push_init=0.3)).push_gain
     assert torch.all(head.weight == 0) and head.bias.item() == pytest.approx(0.3)  # starts at the fixed gain
+
+
+def test_the_memo_returns_what_it_would_compute(clearance):
+    """Training keeps each row's result: the same rows give the same tensors, new rows are computed,
+    and a batch mixing both is in its own order."""
+    q = torch.cat([_pose(), _pose() + 0.1, _pose() - 0.1])
+    goal = q + 0.3
+    gen = torch.Generator().manual_seed(2)
+    points = clearance.path.centres(goal).reshape(3, -1, 3) + 0.05 * torch.randn(3, 64, 3, generator=gen,
+                                                                                    dtype=torch.float64)
+    ok = torch.ones(3, 64, dtype=torch.bool)
+    ref = clearance(q, goal, points, ok)
+    clearance.memo = {}
+    try:
+        first = clearance(q[:2], goal[:2], points[:2], ok[:2])
+        assert len(clearance.memo) == 2
+        mixed = clearance(q[[2, 0]], goal[[2, 0]], points[[2, 0]], ok[[2, 0]])
+        assert len(clearance.memo) == 3
+        for got, want in zip(first + mixed, (ref[0][:2], ref[1][:2], ref[0][[2, 0]], ref[1][[2, 0]])):
+            assert torch.allclose(got, want, atol=1e-12)
+        blind = clearance(q[:1], goal[:1], points[:1], torch.zeros_like(ok[:1]))  # other inputs: another row
+        assert len(clearance.memo) == 4 and not torch.equal(blind[0], first[0][:1])
+    finally:
+        clearance.memo = None

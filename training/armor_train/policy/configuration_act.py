@@ -143,6 +143,13 @@ class ACTConfig:
     #: The push head's starting gain (rad): 0 starts from the decoder's chunk alone; the pushed-line
     #: baseline's best fixed gain (docs/policy.md) starts from that baseline.
     path_push_init: float = 0.0
+    #: Bend the straight line off the seen points first: this many fixed steps of ``path_bend_rad``
+    #: along each pose's own push, the goal pose held (an unrolled descent on the push's potential, no
+    #: parameters). The input is then read at the bent path and also gets its displacement, and the push
+    #: head scales the displacement (path_push_init 1.0 starts at the bent path, the gates' bent-line
+    #: baseline). 0: the straight line, as before.
+    path_bend_steps: int = 0
+    path_bend_rad: float = 0.1
 
     def __post_init__(self) -> None:
         def bad(key: str, why: str) -> InputError:
@@ -192,6 +199,14 @@ class ACTConfig:
             raise bad("encoder_width", f"must be a positive integer, got {self.encoder_width!r}")
         if not isinstance(self.path_push_init, (int, float)) or isinstance(self.path_push_init, bool):
             raise bad("path_push_init", f"must be a number, got {self.path_push_init!r}")
+        bs = self.path_bend_steps
+        if not isinstance(bs, int) or isinstance(bs, bool) or bs < 0:
+            raise bad("path_bend_steps", f"must be a non-negative integer, got {bs!r}")
+        if bs and not self.path_clearance:
+            raise bad("path_bend_steps", "bends the path clearance's line: set path_clearance too")
+        if not isinstance(self.path_bend_rad, (int, float)) or isinstance(self.path_bend_rad, bool) \
+                or not self.path_bend_rad > 0:
+            raise bad("path_bend_rad", f"must be a number > 0, got {self.path_bend_rad!r}")
         if not isinstance(self.path_range_m, (int, float)) or not self.path_range_m > 0:
             raise bad("path_range_m", f"must be a number > 0, got {self.path_range_m!r}")
         for key in ("sensor_pose", "zone_points", "predict_delta", "pre_norm", "backbone_maxpool", "path_clearance",

@@ -69,12 +69,13 @@ def _collide(sim, scene_json: list[str], qpos: np.ndarray, chunks: np.ndarray) -
 
 
 def push_directions(policy: ACTPolicy, qpos, goal, depth, valid) -> torch.Tensor:
-    """The path clearance's push direction at every step ``(B, k, J)`` (policy/pathclear.py: the
-    policy's fixed geometry, none of its learned weights). The straight line moved by a fixed gain
-    along it is the baseline that exposes a push head which learned nothing beyond a constant gain."""
+    """What the path clearance's push head moves along at every step ``(B, k, J)`` (policy/pathclear.py:
+    the policy's fixed geometry, none of its learned weights): the unit push, or with ``path_bend_steps``
+    the bent path's displacement (rad). The straight line moved by a fixed gain along it is the
+    baseline that exposes a push head which learned nothing beyond a constant gain; for a bent path,
+    gain 1 is the bent line itself."""
     pose = policy.kinematics(qpos)
-    feat = policy.path(qpos, goal, *policy.path.points(depth, valid, *pose, policy.kinematics.rays))
-    return feat[..., :policy.cfg.n_joints]
+    return policy.path(qpos, goal, *policy.path.points(depth, valid, *pose, policy.kinematics.rays))[1]
 
 
 @torch.no_grad()
@@ -82,8 +83,8 @@ def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: 
                   sim=None, admitter=None, push_gains: tuple[float, ...] = ()) -> dict:
     """The gate figures on up to ``limit`` avoidance rows of ``ds`` for the policy (z = 0), the policy
     blinded and the straight line; with ``push_gains`` (a policy with path clearance) also the line
-    pushed by each fixed gain along :func:`push_directions` (as ``push_<gain>``). ``sim``, ``admitter``: reuse
-    across calls (built once if None)."""
+    pushed by each fixed gain along :func:`push_directions` (as ``push_<gain>``, or ``bent_<gain>`` with
+    ``path_bend_steps``). ``sim``, ``admitter``: reuse across calls (built once if None)."""
     from ..admission import Admitter, rig_constellation
     from ..sim.simulator import Simulator
 
@@ -104,7 +105,8 @@ def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: 
     policy.train(was)
     qpos, goal = b["qpos"].double().numpy(), b["goal"].double().numpy()
     line = straight(qpos, goal, seen.shape[1])
-    pushed = {} if push is None else {f"push_{g:g}": line + g * push for g in push_gains}
+    kind = "bent" if push is not None and policy.path.bend_steps else "push"
+    pushed = {} if push is None else {f"{kind}_{g:g}": line + g * push for g in push_gains}
     sim = sim or Simulator(exo=False)
     if admitter is None:
         admitter = Admitter(robot, rig_constellation(robot, rig, tuple(ds.depth.shape[-2:])))

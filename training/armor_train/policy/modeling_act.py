@@ -279,7 +279,8 @@ class ACTPolicy(nn.Module):
             from .pathclear import PathClearance
 
             self.path = PathClearance(j, cfg.chunk, cfg.path_steps, cfg.path_spheres, cfg.path_body_spheres,
-                                      cfg.path_range_m, cfg.path_self_margin_m)
+                                      cfg.path_range_m, cfg.path_self_margin_m, cfg.path_bend_steps,
+                                      cfg.path_bend_rad)
             self.path_proj = nn.Sequential(nn.Linear(self.path.features, d), nn.ReLU(), nn.Linear(d, d))
         # With path_push_head each step may also move along the push by a learned gain (rad), path_push_init at start.
         self.push_gain = None
@@ -374,10 +375,11 @@ class ACTPolicy(nn.Module):
             tokens = self.encoder(tokens, self._positions()[:, 1:])
         if self.path is None:
             return tokens
-        feat = self.path(qpos, goal, *self.path.points(depth, valid, *pose, self.kinematics.rays))
+        with torch.no_grad():  # fixed geometry of the inputs: nothing to learn through it
+            feat, push = self.path(qpos, goal, *self.path.points(depth, valid, *pose, self.kinematics.rays))
         parts = [tokens, self.path_proj(feat)]
-        if self.push_gain is not None:  # the push directions themselves, zero-padded to a token's width
-            parts.append(F.pad(feat[..., :self.cfg.n_joints], (0, self.cfg.dim_model - self.cfg.n_joints)))
+        if self.push_gain is not None:  # what the head moves along, zero-padded to a token's width
+            parts.append(F.pad(push, (0, self.cfg.dim_model - self.cfg.n_joints)))
         return torch.cat(parts, dim=1)
 
     def decode(self, context: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -399,7 +401,7 @@ class ACTPolicy(nn.Module):
         tgt = torch.zeros_like(query_pos) if self.z_query is None else self.z_query(z)[:, None, :].expand_as(query_pos)
         h = self.decoder(tgt, memory, query_pos, pos)
         out = self.action_head(h)
-        if push is not None:  # a learned distance along the push, in the normalised units of the output
+        if push is not None:  # a learned gain on the push (or on the bent path), in the output's units
             out = out + self.push_gain(h) * push / self.action_std
         return out
 

@@ -23,9 +23,20 @@ The decoder's query for step ``i`` gets ``[g_t / |g_t|, log(1 + |g_t| / 1e-3), d
 first of those poses at or after its own time, through a learned projection. Blinded (every zone
 invalid) the feature says "nothing in the way", so what the network makes of it shows in the blind
 gap. A local push, not a plan: which side to pass on is still the network's to learn.
+
+With ``bend_steps`` (``path_bend_steps``) the line is first **bent**: that many fixed steps of
+``bend_rad`` along each pose's own unit push, the goal pose held, an unrolled descent on the push's
+potential. A single push is a linearisation at the straight line; measured on gate A's validation
+rows it stops helping at about half of them colliding whatever its gain, while eight steps of 0.1 rad
+leave 23 % (docs/policy.md). The feature is then read at the bent path and also gets the bent path's
+displacement, and the push head (``path_push_head``) scales that displacement instead of the unit
+push. The bent line alone is a planner with no learned weights: the gates report it beside the policy
+(``bent_1``), so what the network adds to it shows.
 """
 
 from __future__ import annotations
+
+import hashlib
 
 import numpy as np
 import torch
@@ -37,6 +48,8 @@ from .kinematics import MAX_CHAIN, chain_poses, link_chains
 
 #: Scale of the push magnitude in the feature (its log is taken).
 _PUSH_SCALE = 1e-3
+#: Rows a training memo holds before it starts again (about 3 kB each with the bent path).
+MEMO_ROWS = 200_000
 
 
 def sphere_cover(robot: RobotModel, n: int, moving: bool) -> list[tuple[str, np.ndarray, float]]:
@@ -115,9 +128,11 @@ class PathClearance(nn.Module):
     """``qpos, goal (B, J)``, ``points (B, P, 3)`` m, ``ok (B, P)`` -> ``(B, chunk, J + 2)`` (see top)."""
 
     def __init__(self, n_joints: int, chunk: int, steps: int, n_path: int, n_body: int, range_m: float,
-                 self_margin_m: float):
+                 self_margin_m: float, bend_steps: int = 0, bend_rad: float = 0.1):
         super().__init__()
         self.n_joints, self.chunk, self.steps = n_joints, chunk, steps
+        self.bend_steps, self.bend_rad = int(bend_steps), float(bend_rad)
+        self.memo: dict | None = None
         self.range, self.self_margin = float(range_m), float(self_margin_m)
         self.path = _Cover(n_path)
         self.body = _Cover(n_body)
@@ -128,10 +143,17 @@ class PathClearance(nn.Module):
         # query i reads the nearest pose of the line at or after its own time
         self.register_buffer("query_step", torch.as_tensor(
             np.minimum(steps - 1, np.ceil((np.arange(chunk) + 1) * steps / chunk).astype(int) - 1)), persistent=False)
+        # the bent path's displacement at chunk step i: linear between the poses around its time (0 at qpos)
+        t_chunk, t_pose = (np.arange(chunk) + 1) / chunk, np.arange(steps + 1) / steps
+        hi = np.clip(np.searchsorted(t_pose, t_chunk), 1, steps)
+        frac = (t_chunk - t_pose[hi - 1]) / (t_pose[hi] - t_pose[hi - 1])
+        interp = np.zeros((chunk, steps + 1))
+        interp[np.arange(chunk), hi - 1], interp[np.arange(chunk), hi] = 1 - frac, frac
+        self.register_buffer("interp", torch.as_tensor(interp[:, 1:], dtype=torch.float32), persistent=False)
 
     @property
     def features(self) -> int:
-        return self.n_joints + 2
+        return self.n_joints + 2 + (self.n_joints if self.bend_steps else 0)
 
     def set_from(self, robot: RobotModel) -> None:
         self.path.set_from(robot, sphere_cover(robot, self.path.radius.numel(), moving=True))
@@ -193,10 +215,53 @@ class PathClearance(nn.Module):
         s = torch.arange(1, self.steps + 1, dtype=qpos.dtype, device=qpos.device) / self.steps
         return qpos[:, None] + s[None, :, None] * (goal - qpos)[:, None]
 
-    def forward(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+    def bend(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
+        """The straight line's poses after ``bend_steps`` fixed steps of ``bend_rad`` along their own push,
+        the goal pose held: ``(B, T, J)``."""
+        line = self.line(qpos, goal)
+        hold = torch.ones(self.steps, 1, dtype=line.dtype, device=line.device)
+        hold[-1] = 0.0  # the goal is where the expert ends: bending it away only costs progress
+        for _ in range(self.bend_steps):
+            g, _ = self.push(line, points, ok)
+            size = g.norm(dim=-1, keepdim=True)
+            line = line + self.bend_rad * hold * g / (size + 1e-9) * (size > 1e-6)
+        return line
+
+    def forward(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor,
+                ok: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(feature (B, chunk, features), push (B, chunk, J))``: the push the head moves along, the unit
+        push at each query's pose, or with ``bend_steps`` the bent path's displacement (rad).
+
+        With :attr:`memo` a dict (training sets one: the rows come round every epoch) each row's result
+        is kept under a digest of its inputs and computed once; never while exporting."""
+        if self.memo is None or torch.jit.is_tracing() or torch.onnx.is_in_onnx_export():
+            return self._compute(qpos, goal, points, ok)
+        raw = np.concatenate([t.detach().cpu().numpy().reshape(t.shape[0], -1).view(np.uint8)
+                              for t in (qpos, goal, points, ok)], axis=1)  # (B, bytes): each row's inputs
+        keys = [hashlib.blake2b(r.tobytes(), digest_size=16).digest() for r in raw]
+        missing = sorted({i for i, k in enumerate(keys) if k not in self.memo})
+        if missing:
+            if len(self.memo) + len(missing) > MEMO_ROWS:
+                self.memo.clear()
+            idx = torch.as_tensor(missing, device=qpos.device)
+            feat, push = self._compute(qpos[idx], goal[idx], points[idx], ok[idx])
+            for j, i in enumerate(missing):
+                self.memo[keys[i]] = (feat[j], push[j])
+        return (torch.stack([self.memo[k][0] for k in keys]), torch.stack([self.memo[k][1] for k in keys]))
+
+    def _compute(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor,
+                 ok: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         ok = self.visible(qpos, points, ok)
-        g, gap = self.push(self.line(qpos, goal), points, ok)
+        line = self.bend(qpos, goal, points, ok)
+        g, gap = self.push(line, points, ok)
         size = g.norm(dim=-1, keepdim=True)
         near = gap[..., None].clamp(-0.5 * self.range, self.range) / self.range
-        feat = torch.cat([g / (size + 1e-9), torch.log1p(size / _PUSH_SCALE), near], dim=-1)  # (B, T, J + 2)
-        return feat[:, self.query_step]
+        unit = g / (size + 1e-9)
+        parts = [unit, torch.log1p(size / _PUSH_SCALE), near]  # (B, T, J + 2)
+        if not self.bend_steps:
+            feat = torch.cat(parts, dim=-1)[:, self.query_step]
+            return feat, feat[..., :self.n_joints]
+        bent = self.interp @ (line - self.line(qpos, goal))  # (B, chunk, J)
+        feat = torch.cat([torch.cat(parts, dim=-1)[:, self.query_step],
+                          bent / (self.bend_rad * self.bend_steps)], dim=-1)
+        return feat, bent

@@ -365,6 +365,8 @@ def train(opts: TrainOptions) -> dict:
                              f"{constellation.path.name} hashes differently; the sensor-pose model needs the "
                              "constellation the data were generated with (--constellation)")
         policy.set_kinematics(robot, constellation)
+    if policy.path is not None:  # a fixed function of each row's inputs: computed once per row, not per epoch
+        policy.path.memo = {}
     history: list = []
     if opts.init:
         if opts.resume:
