@@ -83,8 +83,8 @@ def test_pose_tokens_depend_on_the_joints():
 
 @pytest.mark.parametrize("extra", [[], ["--set", "path_clearance=true", "--set", "path_push_head=true"],
                                    ["--set", "path_clearance=true", "--set", "path_push_head=true",
-                                    "--set", "path_bend_steps=3"]],
-                         ids=["pose", "path-clearance-and-push-head", "bent-path"])
+                                    "--set", "path_bend_steps=3", "--set", "straight_residual=true"]],
+                         ids=["pose", "path-clearance-and-push-head", "bent-path-residual"])
 def test_sensor_pose_model_trains_exports_and_loads(tmp_path, real_hash, extra):
     """40-sensor data with the real hash: the FK model trains, exports with parity and loads in
     the runtime (its FK buffers, and the path clearance's sphere covers, travel in the ONNX file)."""

@@ -209,6 +209,47 @@ def test_the_push_head_on_a_bent_path_starts_at_the_bent_line(robot):
     assert torch.allclose((moved - plain)[0, -1], torch.zeros(14), atol=1e-5)  # the goal pose is held
 
 
+@pytest.mark.parametrize("layout", ["shared", "act"])
+def test_a_straight_residual_policy_starts_as_the_straight_or_the_bent_line(robot, layout):
+    """straight_residual: untrained, the chunk is the straight line to the goal; with the bent path and
+    the push head at 1.0, it is the bent line the gates report (decoder at zero)."""
+    torch.manual_seed(0)
+    base = dict(n_sensors=40, sensor_encoder="mlp", sensor_pose=True, zone_points=True, layout=layout,
+                straight_residual=True)
+    c = load_constellation(robot=robot)
+    q, goal, depth, args = _near_view(32)
+    s = (torch.arange(1, 6) / 5)[None, :, None]
+    for extra in ({}, {"path_clearance": True, "path_bend_steps": 4, "path_push_head": True, "path_push_init": 1.0}):
+        p = ACTPolicy(preset("tiny", chunk=5, **base, **extra)).eval()
+        p.set_kinematics(robot, c)
+        with torch.no_grad():
+            out = p(*args[:4], torch.zeros(2, p.cfg.latent_dim))
+            want = q[:, None] + s * (goal - q)[:, None]
+            if extra:
+                points, ok = p.path.points(depth, torch.ones_like(depth), *p.kinematics(q), p.kinematics.rays)
+                want = p.path.bend(q, goal, points, p.path.visible(q, points, ok))
+                assert (want - (q[:, None] + s * (goal - q)[:, None])).abs().max() > 1e-2
+        assert torch.allclose(out, want.expand_as(out), atol=1e-5)
+
+
+def test_the_push_head_with_a_gain_per_joint(robot):
+    """path_push_joints: the head's gains are per joint, each scaling its own component of the push."""
+    torch.manual_seed(0)
+    cfg = dict(n_sensors=40, sensor_encoder="mlp", sensor_pose=True, zone_points=True, layout="shared",
+               path_clearance=True, path_push_head=True)
+    head = ACTPolicy(preset("tiny", **cfg, path_push_joints=True)).eval()
+    head.set_kinematics(robot, load_constellation(robot=robot))
+    assert head.push_gain.out_features == 14
+    q, goal, depth, args = _near_view(head.cfg.latent_dim)
+    gains = torch.linspace(-0.1, 0.1, 14)
+    with torch.no_grad():
+        plain = head(*args)
+        head.push_gain.bias.copy_(gains)
+        moved = head(*args) - plain
+        push = head.encode_observation(*args[:4])[0, -head.cfg.chunk:, :14]
+    assert torch.allclose(moved[0], gains * push, atol=1e-5)
+
+
 def test_path_settings_are_checked():
     with pytest.raises(InputError, match="path_range_m"):
         preset("tiny", path_clearance=True, path_range_m=0.0)
@@ -216,6 +257,8 @@ def test_path_settings_are_checked():
         preset("tiny", path_push_head=True)
     with pytest.raises(InputError, match="path_push_init"):
         preset("tiny", path_clearance=True, path_push_head=True, path_push_init="far")
+    with pytest.raises(InputError, match="path_push_joints"):
+        preset("tiny", path_clearance=True, path_push_joints=True)
     with pytest.raises(InputError, match="path_bend_steps"):
         preset("tiny", path_bend_steps=3)
     with pytest.raises(InputError, match="path_bend_steps"):

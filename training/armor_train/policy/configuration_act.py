@@ -85,6 +85,10 @@ class ACTConfig:
     #: the offsets). ACT predicts absolute actions; offsets are the same contract (the graph
     #: adds qpos back) and are far easier to learn from small data.
     predict_delta: bool = True
+    #: Predict the chunk as a residual over the straight joint-space line to the goal (the action
+    #: head starts at zero, so an untrained policy is the straight line, or with the push head at
+    #: path_push_init 1.0 the bent line): the network spends its steps on the detour, not the reach.
+    straight_residual: bool = False
     #: Weight of the KL term (10 in ACT).
     kl_weight: float = 10.0
     #: Free bits (Kingma et al. 2016): nats per latent dimension that cost nothing, so the
@@ -143,6 +147,9 @@ class ACTConfig:
     #: The push head's starting gain (rad): 0 starts from the decoder's chunk alone; the pushed-line
     #: baseline's best fixed gain (docs/policy.md) starts from that baseline.
     path_push_init: float = 0.0
+    #: One gain per joint instead of one per step: the head may reshape the push (or the bent path's
+    #: displacement) in joint space, towards the expert's own detour, not only scale it.
+    path_push_joints: bool = False
     #: Bend the straight line off the seen points first: this many fixed steps of ``path_bend_rad``
     #: along each pose's own push, the goal pose held (an unrolled descent on the push's potential, no
     #: parameters). The input is then read at the bent path and also gets its displacement, and the push
@@ -185,6 +192,8 @@ class ACTConfig:
                 raise bad(key, f"must be a number >= 0, got {getattr(self, key)!r}")
         if self.path_push_head and not self.path_clearance:
             raise bad("path_push_head", "needs the push it moves along: set path_clearance too")
+        if self.path_push_joints and not self.path_push_head:
+            raise bad("path_push_joints", "sets the push head's gains: set path_push_head too")
         if self.endpoint_weight > 0 and self.collision_weight == 0:
             raise bad("endpoint_weight", "acts only with the clearance term: set collision_weight > 0 too")
         cw = self.collision_warmup_steps
@@ -210,7 +219,7 @@ class ACTConfig:
         if not isinstance(self.path_range_m, (int, float)) or not self.path_range_m > 0:
             raise bad("path_range_m", f"must be a number > 0, got {self.path_range_m!r}")
         for key in ("sensor_pose", "zone_points", "predict_delta", "pre_norm", "backbone_maxpool", "path_clearance",
-                    "path_push_head"):
+                    "path_push_head", "straight_residual", "path_push_joints"):
             if not isinstance(getattr(self, key), bool):
                 raise bad(key, f"must be true or false, got {getattr(self, key)!r}")
         if not self.lr > 0 or self.weight_decay < 0 or self.grad_clip < 0:

@@ -285,7 +285,7 @@ class ACTPolicy(nn.Module):
         # With path_push_head each step may also move along the push by a learned gain (rad), path_push_init at start.
         self.push_gain = None
         if cfg.path_push_head:
-            self.push_gain = nn.Linear(d, 1)
+            self.push_gain = nn.Linear(d, j if cfg.path_push_joints else 1)
             nn.init.zeros_(self.push_gain.weight)
             nn.init.constant_(self.push_gain.bias, cfg.path_push_init)
         # What an invalid zone reads as, learned: 0 m is not a distance.
@@ -300,6 +300,9 @@ class ACTPolicy(nn.Module):
         self.query_embed = nn.Parameter(torch.randn(cfg.chunk, d) * 0.02)
         self.z_query = nn.Linear(cfg.latent_dim, d) if cfg.layout == "shared" else None
         self.action_head = nn.Linear(d, j)
+        if cfg.straight_residual:  # starts as the straight line (decode adds it)
+            nn.init.zeros_(self.action_head.weight)
+            nn.init.zeros_(self.action_head.bias)
         # Behaviour (CVAE) encoder, training only.
         self.vae_cls = nn.Parameter(torch.randn(1, 1, d) * 0.02)
         self.vae_qpos_proj = nn.Linear(j, d)
@@ -365,7 +368,8 @@ class ACTPolicy(nn.Module):
     def encode_observation(self, qpos, goal, depth, valid) -> torch.Tensor:
         """The z-independent part: ``(B, 2 + M, D)`` tokens ("act") or encoder memory ("shared");
         with ``path_clearance`` followed by the k per-query path embeddings and, with ``path_push_head``, the
-        k push directions (:meth:`decode` splits them off)."""
+        k push directions, and with ``straight_residual`` the straight line's k steps in the output's
+        units (:meth:`decode` splits them off)."""
         q = (qpos - self.qpos_mean) / self.qpos_std
         g = (goal - self.qpos_mean) / self.qpos_std
         pose = self.kinematics(qpos) if self.kinematics is not None else None
@@ -373,21 +377,32 @@ class ACTPolicy(nn.Module):
                             self.sensor_tokens(depth, valid, pose)], dim=1)
         if self.cfg.layout == "shared":
             tokens = self.encoder(tokens, self._positions()[:, 1:])
-        if self.path is None:
-            return tokens
+        parts = [tokens]
+        if self.path is not None:
+            parts += self.path_tokens(qpos, goal, depth, valid, pose)
+        if self.cfg.straight_residual:  # the straight line's steps, zero-padded to a token's width
+            s = torch.arange(1, self.cfg.chunk + 1, dtype=qpos.dtype, device=qpos.device) / self.cfg.chunk
+            line = qpos[:, None] + s[None, :, None] * (goal - qpos)[:, None]
+            parts.append(F.pad(self.normalise_actions(line, qpos), (0, self.cfg.dim_model - self.cfg.n_joints)))
+        return torch.cat(parts, dim=1)
+
+    def path_tokens(self, qpos, goal, depth, valid, pose) -> list[torch.Tensor]:
+        """The per-query path embeddings and, with the push head, what it moves along (zero-padded)."""
         with torch.no_grad():  # fixed geometry of the inputs: nothing to learn through it
             feat, push = self.path(qpos, goal, *self.path.points(depth, valid, *pose, self.kinematics.rays))
-        parts = [tokens, self.path_proj(feat)]
+        parts = [self.path_proj(feat)]
         if self.push_gain is not None:  # what the head moves along, zero-padded to a token's width
             parts.append(F.pad(push, (0, self.cfg.dim_model - self.cfg.n_joints)))
-        return torch.cat(parts, dim=1)
+        return parts
 
     def decode(self, context: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """``context (1 or N, T, D)``, ``z (N, Zdim)`` -> normalised chunk ``(N, k, J)``."""
         n, k = z.shape[0], self.cfg.chunk
         query_pos = self.query_embed[None]
-        push = None
-        if self.push_gain is not None:  # the push directions ride last
+        push = line = None
+        if self.cfg.straight_residual:  # the straight line rides last
+            context, line = context[:, :-k], context[:, -k:, :self.cfg.n_joints]
+        if self.push_gain is not None:  # then the push directions
             context, push = context[:, :-k], context[:, -k:, :self.cfg.n_joints]
         if self.path is not None:  # then the per-query path embeddings
             context, path = context[:, :-k], context[:, -k:]
@@ -403,6 +418,8 @@ class ACTPolicy(nn.Module):
         out = self.action_head(h)
         if push is not None:  # a learned gain on the push (or on the bent path), in the output's units
             out = out + self.push_gain(h) * push / self.action_std
+        if line is not None:
+            out = out + line
         return out
 
     def predict_normalised(self, qpos, goal, depth, valid, z) -> torch.Tensor:
