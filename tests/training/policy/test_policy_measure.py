@@ -27,6 +27,13 @@ def test_blind_gap_is_large_for_a_model_that_reads_its_images(tmp_path, robot):
     policy, b, _ = fit(tmp_path, 250, kl_weight=0.1)
     m = blind_ablation(policy, b, robot)
     assert m["l1"] < 0.2 and m["blind_gap"] > 0.25 and m["blind_shift_cm"] > 0.5
+    # ... and it imitates better than the straight line, whose L1 the result carries beside the gap
+    q, a = b["qpos"], b["actions"]
+    t = torch.arange(1, a.shape[1] + 1)[None, :, None] / a.shape[1]
+    line = q[:, None] + t * (b["goal"] - q)[:, None]
+    with torch.no_grad():
+        ref = float((policy.normalise_actions(line, q) - policy.normalise_actions(a, q)).abs().mean())
+    assert m["l1_straight"] == pytest.approx(ref, rel=1e-5) and m["l1"] < m["l1_straight"]
 
 
 def test_blind_gap_is_zero_when_nothing_is_seen(tmp_path, robot):

@@ -142,6 +142,8 @@ def render(onnx_path: Path, run: Path, measures: list[Path], title: str | None =
                   f"{m['blind_shift_cm']:.2f} cm "
                   f"| {m['diversity_cm']:.2f} cm (N = {m['candidates']}, scale {m['latent_scale']}) | "
                   f"{m['best_of_n_l1']:.4f} |", ""]
+        if "l1_straight" in m:  # measures since the straight line's L1 was added
+            lines += [f"The straight line to the goal, on the same observations: L1 {m['l1_straight']:.4f}.", ""]
         if "clearance" in m:
             c = m["clearance"]
             lines += [f"Chunks followed in MuJoCo on {c['samples']} avoidance samples: colliding "

@@ -6,6 +6,9 @@
   ``l1`` / ``l1_blind`` are the normalised L1 errors against the expert chunk;
   ``blind_gap = (l1_blind - l1) / l1`` (0: the images do not matter); ``blind_shift_cm`` is the
   median distance between the final hand positions planned seeing and blind (the worse hand).
+  ``l1_straight`` is the straight joint-space line's L1 on the same observations, the baseline that
+  reads the gap: a gap whose seeing L1 is above it comes from a policy that is worse blinded, not
+  from one that imitates better by looking.
 - **Candidate diversity** (does z carry alternatives?): N candidates per observation with the
   runtime's latents (``armor_runtime.planning.sampler.Planner``: z = 0 first, then N(0, scale^2)),
   ``diversity_cm`` is the median over observations of the spread of the candidates' final
@@ -47,7 +50,7 @@ def blind_ablation(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk_obs:
     was = policy.training
     policy.eval()
     total = batch["qpos"].shape[0]
-    err, err_blind, shift = 0.0, 0.0, []
+    err, err_blind, err_line, shift = 0.0, 0.0, 0.0, []
     for s in range(0, total, chunk_obs):
         dev = _device(policy)
         q, g, d, v, a = (batch[k][s:s + chunk_obs].to(dev) for k in (*OBSERVATION_NAMES, "actions"))
@@ -57,13 +60,16 @@ def blind_ablation(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk_obs:
         blind = policy.predict_normalised(q, g, torch.zeros_like(d), torch.zeros_like(v), z)
         err += float((seen - target).abs().mean(dim=(1, 2)).sum())
         err_blind += float((blind - target).abs().mean(dim=(1, 2)).sum())
+        t = torch.arange(1, a.shape[1] + 1, device=dev, dtype=q.dtype)[None, :, None] / a.shape[1]
+        line = policy.normalise_actions(q[:, None] + t * (g - q)[:, None], q)
+        err_line += float((line - target).abs().mean(dim=(1, 2)).sum())
         hs = _hands(robot, policy.denormalise_actions(seen, q)[:, -1])
         hb = _hands(robot, policy.denormalise_actions(blind, q)[:, -1])
         shift.append(np.linalg.norm(hs - hb, axis=-1).max(axis=-1))
     policy.train(was)
     l1, l1_blind = err / total, err_blind / total
     return {"l1": l1, "l1_blind": l1_blind, "blind_gap": (l1_blind - l1) / max(l1, 1e-9),
-            "blind_shift_cm": float(np.median(np.concatenate(shift)) * 100)}
+            "l1_straight": err_line / total, "blind_shift_cm": float(np.median(np.concatenate(shift)) * 100)}
 
 
 def runtime_latents(n: int, zdim: int, scale: float, rng: np.random.Generator) -> torch.Tensor:
