@@ -218,7 +218,9 @@ class PathClearance(nn.Module):
     def bend(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
         """The straight line's poses after ``bend_steps`` fixed steps of ``bend_rad`` along their own push,
         the goal pose held: ``(B, T, J)``."""
-        line = self.line(qpos, goal)
+        return self._bend(self.line(qpos, goal), points, ok)
+
+    def _bend(self, line: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
         hold = torch.ones(self.steps, 1, dtype=line.dtype, device=line.device)
         hold[-1] = 0.0  # the goal is where the expert ends: bending it away only costs progress
         for _ in range(self.bend_steps):
@@ -252,7 +254,8 @@ class PathClearance(nn.Module):
     def _compute(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor,
                  ok: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         ok = self.visible(qpos, points, ok)
-        line = self.bend(qpos, goal, points, ok)
+        straight = self.line(qpos, goal)
+        line = self._bend(straight, points, ok)
         g, gap = self.push(line, points, ok)
         size = g.norm(dim=-1, keepdim=True)
         near = gap[..., None].clamp(-0.5 * self.range, self.range) / self.range
@@ -261,7 +264,7 @@ class PathClearance(nn.Module):
         if not self.bend_steps:
             feat = torch.cat(parts, dim=-1)[:, self.query_step]
             return feat, feat[..., :self.n_joints]
-        bent = self.interp @ (line - self.line(qpos, goal))  # (B, chunk, J)
+        bent = self.interp @ (line - straight)  # (B, chunk, J)
         feat = torch.cat([torch.cat(parts, dim=-1)[:, self.query_step],
                           bent / (self.bend_rad * self.bend_steps)], dim=-1)
         return feat, bent
