@@ -10,11 +10,6 @@ from pathlib import Path
 from armor_runtime.commands.common import example
 from armor_runtime.core.errors import InputError
 
-#: Fixed gains (rad) of the pushed-line baseline --gates adds for a policy with path clearance.
-PUSH_GAINS = (0.03, 0.1, 0.3, 0.5)
-#: ... and along a bent path's displacement (1: the bent line itself, the unrolled descent alone).
-BEND_GAINS = (0.5, 1.0)
-
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -84,11 +79,9 @@ def run(args) -> int:
             raise InputError(f"{args.data}: no avoidance samples in split {args.split!r} for --clearance")
         result["clearance"] = obstacle_clearance(policy, ds, avoid.tolist())
     if args.gates:
-        from ..policy.gates import gate_measures, gate_verdict
+        from ..policy.gates import baseline_gains, gate_measures, gate_verdict
 
-        bend = policy.path is not None and policy.path.bend_steps > 0
-        g = gate_measures(policy, ds, robot, ck.get("sensor", "tof"), args.gates,
-                          push_gains=BEND_GAINS if bend else PUSH_GAINS)
+        g = gate_measures(policy, ds, robot, ck.get("sensor", "tof"), args.gates, push_gains=baseline_gains(policy))
         if not g.get("rows"):
             raise InputError(f"{args.data}: no avoidance samples in split {args.split!r} for --gates")
         verdicts = {k: gate_verdict(g, result["blind_gap"], k) for k in ("A", "B")}

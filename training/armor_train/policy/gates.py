@@ -68,6 +68,29 @@ def _collide(sim, scene_json: list[str], qpos: np.ndarray, chunks: np.ndarray) -
     return out
 
 
+#: Fixed gains (rad) of the pushed-line baseline for a policy with path clearance ...
+PUSH_GAINS = (0.03, 0.1, 0.3, 0.5)
+#: ... and along a bent path's displacement (1: the bent line itself, the unrolled descent alone).
+BEND_GAINS = (0.5, 1.0)
+
+
+def _path(policy):
+    """The policy's path clearance module, or None (also for stand-ins without one, such as the tests'
+    expert policy)."""
+    return getattr(policy, "path", None)
+
+
+def _bent(policy) -> bool:
+    return _path(policy) is not None and _path(policy).bend_steps > 0
+
+
+def baseline_gains(policy: ACTPolicy) -> tuple[float, ...]:
+    """The gains ``measure --gates`` reports the pushed (or bent) line at: none without path clearance."""
+    if _path(policy) is None:
+        return ()
+    return BEND_GAINS if _bent(policy) else PUSH_GAINS
+
+
 def push_directions(policy: ACTPolicy, qpos, goal, depth, valid) -> torch.Tensor:
     """What the path clearance's push head moves along at every step ``(B, k, J)`` (policy/pathclear.py:
     the policy's fixed geometry, none of its learned weights): the unit push, or with ``path_bend_steps``
@@ -100,12 +123,12 @@ def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: 
     seen = policy(*args, z).double().cpu().numpy()
     blind = policy(args[0], args[1], torch.zeros_like(args[2]), torch.zeros_like(args[3]), z).double().cpu().numpy()
     push = None
-    if push_gains and getattr(policy, "path", None) is not None:
+    if push_gains and _path(policy) is not None:
         push = push_directions(policy, *args).double().cpu().numpy()
     policy.train(was)
     qpos, goal = b["qpos"].double().numpy(), b["goal"].double().numpy()
     line = straight(qpos, goal, seen.shape[1])
-    kind = "bent" if push is not None and policy.path.bend_steps else "push"
+    kind = "bent" if _bent(policy) else "push"
     pushed = {} if push is None else {f"{kind}_{g:g}": line + g * push for g in push_gains}
     sim = sim or Simulator(exo=False)
     if admitter is None:

@@ -78,6 +78,13 @@ def link_chains(robot: RobotModel, frames) -> dict[str, np.ndarray]:
     return {"a": a, "b": b, "c": c, "qidx": qidx, "mount": mount}
 
 
+def straight_line(qpos: torch.Tensor, goal: torch.Tensor, k: int) -> torch.Tensor:
+    """The ``k`` poses after ``qpos (B, J)`` on the straight joint-space line to ``goal``, the last at
+    the goal: ``(B, k, J)`` (the torch twin of ``gates.straight``, for graphs and batches of tensors)."""
+    s = torch.arange(1, k + 1, dtype=qpos.dtype, device=qpos.device)[None, :, None] / k
+    return qpos[:, None] + s * (goal - qpos)[:, None]
+
+
 def chain_poses(qpos: torch.Tensor, a, b, c, qidx, mount) -> torch.Tensor:
     """Frames of :func:`link_chains` at ``qpos (B, J)``: ``(B, M, 4, 4)`` in the base frame."""
     q = torch.cat([qpos, torch.zeros_like(qpos[:, :1])], dim=1)  # (B, J + 1): the last slot is 0

@@ -29,6 +29,7 @@ from armor_runtime.core.contract import OBSERVATION_NAMES
 from armor_runtime.robot.model import RobotModel
 from armor_runtime.service.config import PlannerConfig
 
+from .kinematics import straight_line
 from .modeling_act import ACTPolicy
 
 #: The latent scale the runtime samples with by default (armor_runtime.service.config.PlannerConfig).
@@ -60,8 +61,7 @@ def blind_ablation(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk_obs:
         blind = policy.predict_normalised(q, g, torch.zeros_like(d), torch.zeros_like(v), z)
         err += float((seen - target).abs().mean(dim=(1, 2)).sum())
         err_blind += float((blind - target).abs().mean(dim=(1, 2)).sum())
-        t = torch.arange(1, a.shape[1] + 1, device=dev, dtype=q.dtype)[None, :, None] / a.shape[1]
-        line = policy.normalise_actions(q[:, None] + t * (g - q)[:, None], q)
+        line = policy.normalise_actions(straight_line(q, g, a.shape[1]), q)
         err_line += float((line - target).abs().mean(dim=(1, 2)).sum())
         hs = _hands(robot, policy.denormalise_actions(seen, q)[:, -1])
         hb = _hands(robot, policy.denormalise_actions(blind, q)[:, -1])

@@ -50,7 +50,7 @@ from torch import nn
 from armor_runtime.core.errors import InputError
 
 from .configuration_act import ACTConfig
-from .kinematics import POSITION_SCALE_M, SensorKinematics
+from .kinematics import POSITION_SCALE_M, SensorKinematics, straight_line
 
 # ---------------------------------------------------------------------------------------------
 # Backbone
@@ -381,9 +381,8 @@ class ACTPolicy(nn.Module):
         if self.path is not None:
             parts += self.path_tokens(qpos, goal, depth, valid, pose)
         if self.cfg.straight_residual:  # the straight line's steps, zero-padded to a token's width
-            s = torch.arange(1, self.cfg.chunk + 1, dtype=qpos.dtype, device=qpos.device) / self.cfg.chunk
-            line = qpos[:, None] + s[None, :, None] * (goal - qpos)[:, None]
-            parts.append(F.pad(self.normalise_actions(line, qpos), (0, self.cfg.dim_model - self.cfg.n_joints)))
+            line = self.normalise_actions(straight_line(qpos, goal, self.cfg.chunk), qpos)
+            parts.append(F.pad(line, (0, self.cfg.dim_model - self.cfg.n_joints)))
         return torch.cat(parts, dim=1)
 
     def path_tokens(self, qpos, goal, depth, valid, pose) -> list[torch.Tensor]:

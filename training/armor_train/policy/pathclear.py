@@ -44,7 +44,7 @@ from torch import nn
 
 from armor_runtime.robot.model import RobotModel
 
-from .kinematics import MAX_CHAIN, chain_poses, link_chains
+from .kinematics import MAX_CHAIN, chain_poses, link_chains, straight_line
 
 #: Scale of the push magnitude in the feature (its log is taken).
 _PUSH_SCALE = 1e-3
@@ -125,7 +125,8 @@ def _distances(centres: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
 
 
 class PathClearance(nn.Module):
-    """``qpos, goal (B, J)``, ``points (B, P, 3)`` m, ``ok (B, P)`` -> ``(B, chunk, J + 2)`` (see top)."""
+    """``qpos, goal (B, J)``, ``points (B, P, 3)`` m, ``ok (B, P)`` -> per chunk step the feature
+    ``(B, chunk, features)`` and what the push head moves along ``(B, chunk, J)`` (see top)."""
 
     def __init__(self, n_joints: int, chunk: int, steps: int, n_path: int, n_body: int, range_m: float,
                  self_margin_m: float, bend_steps: int = 0, bend_rad: float = 0.1):
@@ -212,8 +213,7 @@ class PathClearance(nn.Module):
 
     def line(self, qpos: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """The straight line's ``steps`` poses after ``qpos`` ``(B, T, J)``, the last at the goal."""
-        s = torch.arange(1, self.steps + 1, dtype=qpos.dtype, device=qpos.device) / self.steps
-        return qpos[:, None] + s[None, :, None] * (goal - qpos)[:, None]
+        return straight_line(qpos, goal, self.steps)
 
     def bend(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
         """The straight line's poses after ``bend_steps`` fixed steps of ``bend_rad`` along their own push,
@@ -260,11 +260,8 @@ class PathClearance(nn.Module):
         size = g.norm(dim=-1, keepdim=True)
         near = gap[..., None].clamp(-0.5 * self.range, self.range) / self.range
         unit = g / (size + 1e-9)
-        parts = [unit, torch.log1p(size / _PUSH_SCALE), near]  # (B, T, J + 2)
+        feat = torch.cat([unit, torch.log1p(size / _PUSH_SCALE), near], dim=-1)[:, self.query_step]
         if not self.bend_steps:
-            feat = torch.cat(parts, dim=-1)[:, self.query_step]
             return feat, feat[..., :self.n_joints]
         bent = self.interp @ (line - straight)  # (B, chunk, J)
-        feat = torch.cat([torch.cat(parts, dim=-1)[:, self.query_step],
-                          bent / (self.bend_rad * self.bend_steps)], dim=-1)
-        return feat, bent
+        return torch.cat([feat, bent / (self.bend_rad * self.bend_steps)], dim=-1), bent
