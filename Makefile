@@ -12,10 +12,12 @@ NODE_STAMP := node_modules/.setup-stamp
 # The virtual environment is rebuilt only when the dependency files change. The two distributions,
 # armor-runtime (host/, what the Jetson installs) and armor-train (training/, the workstation side,
 # which depends on it), are installed editable together, so pip takes the runtime from this checkout.
+# --no-cache-dir: the environment is about 4 GB, and pip's cache would hold another copy of every
+# downloaded wheel on the same disk (a CI run once failed with "No space left on device" here).
 $(STAMP): host/pyproject.toml training/pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip setuptools wheel
-	$(BIN)/python -m pip install -q -e ./host -e './training[dev]'
+	$(BIN)/python -m pip install -q --no-cache-dir --upgrade pip setuptools wheel
+	$(BIN)/python -m pip install -q --no-cache-dir -e ./host -e './training[dev]'
 	touch $(STAMP)
 
 # Node.js packages (the MicroPython WebAssembly interpreter used by the firmware tests).
