@@ -34,6 +34,12 @@ def test_blind_gap_is_large_for_a_model_that_reads_its_images(tmp_path, robot):
     with torch.no_grad():
         ref = float((policy.normalise_actions(line, q) - policy.normalise_actions(a, q)).abs().mean())
     assert m["l1_straight"] == pytest.approx(ref, rel=1e-5) and m["l1"] < m["l1_straight"]
+    # the same in task space: the moving sphere centres' mean distance to the expert's (numpy model)
+    moving = robot.moving_links()[robot.spheres.link]
+    centres = [robot.sphere_centers(x.double().numpy())[:, :, moving] for x in (line, a)]
+    ref_cm = 100 * np.linalg.norm(centres[0] - centres[1], axis=-1).mean()
+    assert m["points_cm_straight"] == pytest.approx(ref_cm, rel=1e-3)
+    assert m["points_cm"] < m["points_cm_straight"] and m["blind_gap_points"] > 0.25
 
 
 def test_blind_gap_is_zero_when_nothing_is_seen(tmp_path, robot):
@@ -65,9 +71,16 @@ def test_measure_and_card_commands(tmp_path, real_hash, capsys):
     assert main(["train", str(tmp_path / "d"), "--out", str(run), "--config", "tiny", "--epochs", "2", "--quiet",
                  "--set", "n_sensors=4"]) == 0
     assert main(["measure", str(run / "best.pt"), str(tmp_path / "d"), "--split", "val", "--json",
-                 str(run / "m.json"), "--diversity-obs", "4"]) == 0
+                 str(run / "m.json"), "--diversity-obs", "4", "--probe", "1000"]) == 0
     m = json.loads((run / "m.json").read_text())
     assert {"blind_gap", "diversity_cm", "l1", "l1_blind"} <= set(m) and m["split"] == "val"
+    # 'reach' chunks go a share of the way to the goal: a linear map from the joints finds most of it
+    probe = m["probe"]
+    assert probe["rows"] == m["observations"] and probe["train_rows"] > probe["rows"] and "l1_geometry" not in probe
+    assert probe["l1_joints"] < 0.5 * probe["l1_straight"]
+    assert probe["train_l1_joints"] < 0.5 * probe["train_l1_straight"]
+    assert main(["measure", str(run / "best.pt"), str(tmp_path / "d"), "--split", "train", "--probe", "8"]) == 2
+    assert "--probe fits on the train split" in capsys.readouterr().err
     assert main(["export", str(run / "best.pt"), "--out", str(tmp_path / "m.onnx")]) == 0
     assert main(["card", str(tmp_path / "m.onnx"), "--run", str(run), "--measure", str(run / "m.json"),
                  "--export-command", "armor-train export RUN/best.pt --out m.onnx", "--out",

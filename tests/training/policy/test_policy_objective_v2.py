@@ -179,3 +179,100 @@ def test_the_endpoint_term_ties_the_first_chunks_last_step_to_the_experts(robot)
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.parameters())
     with pytest.raises(InputError, match="endpoint_weight"):
         ACTConfig(endpoint_weight=1.0)  # without the clearance term it would do nothing
+
+
+def test_point_matching_is_the_mean_distance_of_the_moving_sphere_centres(robot):
+    """``point_distance_cm`` against the numpy sphere model; 0 (with a finite gradient) on the expert."""
+    from armor_train.policy.collision import point_distance_cm
+
+    rng = np.random.default_rng(4)
+    q = np.clip(rng.normal(0, 0.5, (3, 5, 14)), robot.lower, robot.upper)
+    e = np.clip(q + rng.normal(0, 0.1, q.shape), robot.lower, robot.upper)
+    model = SphereModel(robot)
+    moving = robot.moving_links()[robot.spheres.link]
+    d2 = ((robot.sphere_centers(q)[:, :, moving] - robot.sphere_centers(e)[:, :, moving]) ** 2).sum(-1)
+    ref = 100 * np.sqrt(d2 + 1e-6).mean()  # the norm smoothed by 1 mm, as documented
+    expert = model(torch.as_tensor(e, dtype=torch.float32))
+    got = point_distance_cm(model, torch.as_tensor(q, dtype=torch.float32), expert)
+    assert float(got) == pytest.approx(ref, rel=1e-4)
+    same = torch.tensor(e, dtype=torch.float32, requires_grad=True)
+    d = point_distance_cm(model, same, expert)
+    d.backward()
+    assert float(d.detach()) < 0.11 and torch.isfinite(same.grad).all()  # the 1 mm smoothing, no NaN at 0
+
+
+def test_point_weight_adds_task_space_matching_and_l1_weight_can_drop_joint_l1(robot):
+    """loss = l1_weight * L1 + point_weight * points (+ KL): each weight moves the loss by exactly its
+    term, for the posterior chunk; the term reaches the network; both at 0 is refused."""
+    from armor_train.policy.configuration_act import preset
+    from armor_train.policy.modeling_act import ACTObjective, ACTPolicy
+
+    g = torch.Generator().manual_seed(0)
+    batch = 4
+    cfg = preset("tiny", n_sensors=4)
+    q = torch.randn(batch, cfg.n_joints, generator=g) * 0.3
+    depth = torch.rand(batch, cfg.n_sensors, *cfg.image_hw, generator=g) * 2
+    valid = torch.ones(batch, cfg.n_sensors, *cfg.image_hw)
+    actions = q[:, None] + 0.1 * torch.randn(batch, cfg.chunk, cfg.n_joints, generator=g)
+    out = {}
+    for l1w, pw in ((1.0, 0.0), (1.0, 0.05), (0.0, 0.05)):
+        torch.manual_seed(1)
+        policy = ACTPolicy(cfg.replace(l1_weight=l1w, point_weight=pw)).train()
+        torch.manual_seed(3)
+        out[l1w, pw] = ACTObjective(policy, robot)(q, q + 0.2, depth, valid, actions)
+    base, both, points = out[1.0, 0.0], out[1.0, 0.05], out[0.0, 0.05]
+    assert "points" not in base and float(both["points"].detach()) > 0
+    torch.testing.assert_close(both["loss"] - base["loss"], 0.05 * both["points"], rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(both["loss"] - points["loss"], points["l1"], rtol=1e-4, atol=1e-5)
+    points["loss"].backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.parameters())
+    with pytest.raises(InputError, match="nothing ties"):
+        ACTConfig(l1_weight=0.0)
+    with pytest.raises(InputError, match="point_weight"):
+        ACTConfig(point_weight=-0.1)
+
+
+def test_training_by_points_alone_logs_the_term_and_imitates(data, tmp_path):
+    """``--set l1_weight=0 --set point_weight=...``: joint L1 is no longer trained, yet it falls, since
+    matching the arm's points matches the joints that move them."""
+    run = tmp_path / "pts"
+    assert main(["train", str(data), "--out", str(run), "--max-steps", "200", "--val-every", "50", "--epochs", "100",
+                 *ARGS, "--set", "l1_weight=0", "--set", "point_weight=0.1"]) == 0
+    rows = _rows(run)
+    first, last = rows[0], rows[-1]
+    assert float(last["train_points"]) < 0.7 * float(first["train_points"])
+    assert float(last["train_l1"]) < float(first["train_l1"])
+
+
+def test_a_log_begun_by_an_older_version_keeps_its_columns(tmp_path):
+    """A resumed run appends to the log an earlier version started: its header holds, a new field is left
+    out rather than shifting every column after it."""
+    from armor_train.policy.train import _write_row
+
+    log = tmp_path / "log.csv"
+    log.write_text("epoch,step,train_l1\n0,10,0.5\n")
+    _write_row(log, {"epoch": 1, "step": 20, "train_l1": 0.25, "train_points": 3.0})
+    assert _rows(tmp_path) == [{"epoch": "0", "step": "10", "train_l1": "0.5"},
+                               {"epoch": "1", "step": "20", "train_l1": "0.25"}]
+
+
+def test_the_full_preset_takes_the_v2_objective(robot):
+    """The paper's network (``full``: ResNet-18 per sensor, dim 512, 4 + 7 layers) with the clearance
+    term, the endpoint tie and point matching in place of joint L1: every term is there and the loss
+    reaches the per-sensor backbone (4 sensors here, to keep the test small; the rest is the preset)."""
+    from armor_train.policy.configuration_act import preset
+    from armor_train.policy.modeling_act import ACTObjective, ACTPolicy
+
+    g = torch.Generator().manual_seed(0)
+    cfg = preset("full", n_sensors=4, collision_weight=1.0, endpoint_weight=10.0, l1_weight=0.0, point_weight=0.04)
+    policy = ACTPolicy(cfg).train()
+    q = torch.randn(2, cfg.n_joints, generator=g) * 0.3
+    depth = torch.rand(2, cfg.n_sensors, *cfg.image_hw, generator=g) * 2
+    actions = q[:, None] + 0.1 * torch.randn(2, cfg.chunk, cfg.n_joints, generator=g)
+    scene = Scene((Obstacle("sphere", (0.3, 0.2, 0.0), (1, 0, 0, 0), (0.05,)),)).canonical()
+    out = ACTObjective(policy, robot)(q, q + 0.2, depth, torch.ones_like(depth), actions,
+                                      obstacles=obstacle_tensors([scene.to_json()] * 2))
+    assert {"points", "collision", "l1_end", "l1_zero"} <= set(out) and torch.isfinite(out["loss"])
+    out["loss"].backward()
+    stem = [p for n, p in policy.named_parameters() if "backbone" in n]
+    assert stem and any(p.grad is not None and p.grad.abs().sum() > 0 for p in stem)

@@ -291,3 +291,33 @@ def test_the_memo_returns_what_it_would_compute(clearance):
         assert len(clearance.memo) == 4 and not torch.equal(blind[0], first[0][:1])
     finally:
         clearance.memo = None
+
+
+def test_the_oracle_recovers_an_expert_made_of_the_geometry_and_bounds_the_gap(robot):
+    """policy/oracle.py: an expert that is the straight line plus half the bent path's displacement is
+    found exactly (L1 0 at gain 0.5, cosine 1, a large bound); an expert on the straight line leaves
+    the geometry nothing to gain (bound 0)."""
+    from armor_train.policy.gates import push_directions
+    from armor_train.policy.kinematics import straight_line
+    from armor_train.policy.oracle import BEND_GRID, displacement_oracle, linear_probe
+
+    cfg = dict(n_sensors=40, sensor_encoder="mlp", sensor_pose=True, zone_points=True, layout="shared",
+               path_clearance=True, path_bend_steps=4)
+    policy = ACTPolicy(preset("tiny", **cfg)).eval()
+    policy.set_kinematics(robot, load_constellation(robot=robot))
+    q, goal, depth, _ = _near_view(policy.cfg.latent_dim)
+    valid = torch.ones_like(depth)
+    with torch.no_grad():
+        disp = push_directions(policy, q, goal, depth, valid)
+    line = straight_line(q, goal, policy.cfg.chunk)
+    assert disp.abs().max() > 1e-2 and 0.5 in BEND_GRID
+    batch = {"qpos": q, "goal": goal, "depth": depth, "valid": valid, "actions": line + 0.5 * disp}
+    got = displacement_oracle(policy, batch, robot)
+    assert got["l1_oracle"] < 1e-5 and got["l1_by_gain"][BEND_GRID.index(0.5)] == got["l1_oracle"]
+    assert got["l1_straight"] > 0.01 and got["blind_gap_bound"] > 100
+    assert got["cosine_median"] == pytest.approx(1.0, abs=1e-4) and got["points_cm_oracle"] < 0.11
+    on_line = displacement_oracle(policy, {**batch, "actions": line}, robot)
+    assert on_line["l1_oracle"] == on_line["l1_straight"] == 0 and on_line["blind_gap_bound"] == 0
+    # the linear probe reads the same geometry: fitted on this row, it reproduces the expert
+    probe = linear_probe(policy, batch, batch, ridge=1e-6)
+    assert probe["l1_geometry"] < 0.05 * probe["l1_straight"] and probe["l1_geometry"] == probe["train_l1_geometry"]

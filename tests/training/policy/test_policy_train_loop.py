@@ -36,7 +36,8 @@ def test_log_has_the_measurements_and_a_plot(data, tmp_path):
     assert main(["train", str(data), "--out", str(tmp_path), "--epochs", "1", "--val-every", "2", *ARGS]) == 0
     rows = list(csv.DictReader((tmp_path / "log.csv").open()))
     assert len(rows) >= 2 and float(rows[0]["epoch"]) < 1 and float(rows[-1]["epoch"]) == 1
-    for key in ("val_l1_blind", "blind_gap", "blind_shift_cm", "diversity_cm", "kl_beta", "best_of_n_l1"):
+    for key in ("val_l1_blind", "blind_gap", "blind_shift_cm", "diversity_cm", "kl_beta", "best_of_n_l1",
+                "val_points_cm", "blind_gap_points"):
         assert all(r[key] != "" for r in rows), key
     assert (tmp_path / "curves.png").stat().st_size > 1000
     assert not list(tmp_path.glob("*.tmp*"))

@@ -37,8 +37,13 @@ def register(sub) -> None:
     p.add_argument("--gates", type=int, default=0, metavar="K",
                    help="also the v2 gate figures on K avoidance rows (MuJoCo collisions, runtime admission, "
                         "progress; the policy, blinded, the straight line and, for a policy with path "
-                        "clearance, the line pushed by fixed gains) and gate A and B verdicts "
-                        "(docs/policy.md; default 0: off)")
+                        "clearance, the line pushed by fixed gains, and the displacement oracle) and gate A "
+                        "and B verdicts (docs/policy.md; default 0: off)")
+    p.add_argument("--probe", type=int, default=0, metavar="N",
+                   help="also fit the linear probe (policy/oracle.py) on N rows of the train split and score it "
+                        "on the measured rows: how well a least-squares map from the joints, and from the joints "
+                        "plus the path clearance's geometry, predicts the expert's deviation from the straight "
+                        "line (default 0: off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--json", default=None, metavar="FILE", help="also write the result here")
@@ -55,7 +60,7 @@ def run(args) -> int:
     from ..policy.train import load_checkpoint
     from ..strategies import STRATEGIES
 
-    for name in ("limit", "diversity_obs", "clearance", "gates"):
+    for name in ("limit", "diversity_obs", "clearance", "gates", "probe"):
         if getattr(args, name) < 0:
             raise InputError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 0")
     if args.threads is not None:
@@ -70,8 +75,9 @@ def run(args) -> int:
     robot = RobotModel.load()
     n = args.candidates or RUNTIME_CANDIDATES
     scale = RUNTIME_LATENT_SCALE if args.latent_scale is None else args.latent_scale
+    batch = ds[torch.arange(count)]
     result = {"checkpoint": str(args.checkpoint), "data": str(args.data), "split": args.split, "step": ck.get("step"),
-              **measure(policy, ds[torch.arange(count)], robot, diversity_obs=args.diversity_obs, n=n, scale=scale,
+              **measure(policy, batch, robot, diversity_obs=args.diversity_obs, n=n, scale=scale,
                         seed=args.seed)}
     if args.clearance:
         avoid = (ds.strategy == STRATEGIES.index("avoidance")).nonzero().flatten()[: args.clearance]
@@ -87,6 +93,19 @@ def run(args) -> int:
         verdicts = {k: gate_verdict(g, result["blind_gap"], k) for k in ("A", "B")}
         result["gates"] = {**g, **{f"gate_{k}": {name: {"value": v, "target": t, "met": bool(ok)}
                                                  for name, (v, t, ok) in vk.items()} for k, vk in verdicts.items()}}
+        if baseline_gains(policy):  # a policy with path clearance: what its geometry could imitate at best
+            from ..policy.oracle import displacement_oracle
+
+            result["oracle"] = displacement_oracle(policy, batch, robot)
+    if args.probe:
+        from ..policy.oracle import linear_probe
+
+        if args.split == "train":
+            raise InputError("--probe fits on the train split: measure another split (--split val)")
+        fit = PolicyDataset(args.data, "train", ck.get("sensor", "tof"))
+        if len(fit) == 0:
+            raise InputError(f"{args.data}: no train rows to fit --probe on")
+        result["probe"] = linear_probe(policy, fit[torch.arange(min(args.probe, len(fit)))], batch)
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:

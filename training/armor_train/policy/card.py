@@ -144,6 +144,11 @@ def render(onnx_path: Path, run: Path, measures: list[Path], title: str | None =
                   f"{m['best_of_n_l1']:.4f} |", ""]
         if "l1_straight" in m:  # measures since the straight line's L1 was added
             lines += [f"The straight line to the goal, on the same observations: L1 {m['l1_straight']:.4f}.", ""]
+        if "points_cm" in m:  # measures since the task-space figures were added
+            lines += [f"In task space (mean distance of the moving sphere centres to the expert's): "
+                      f"{m['points_cm']:.2f} cm seeing, {m['points_cm_blind']:.2f} cm blind "
+                      f"(gap {100 * m['blind_gap_points']:.1f} %), {m['points_cm_straight']:.2f} cm for the "
+                      "straight line.", ""]
         if "clearance" in m:
             c = m["clearance"]
             lines += [f"Chunks followed in MuJoCo on {c['samples']} avoidance samples: colliding "

@@ -12,6 +12,8 @@ data's experts keep the margin plus the sensor-noise allowance from the scene's 
 - :func:`obstacle_tensors` / :func:`primitive_sdf`: a row's scene JSON as padded tensors and the
   exact signed distance of points to them (box, sphere, cylinder, capsule; the formulas of
   ``armor_train.sim.scene.Obstacle.signed_distance``, which a test holds these to);
+- :func:`point_distance_cm`: task-space point matching, the imitation term in the sphere centres'
+  metres (Motion Policy Networks, Fishman et al. 2022, match points on the robot the same way);
 - :func:`clearance_hinge`: per pose, how far the deepest sphere is inside the margin (cm), 0 when
   clear: ``relu(margin - min_s sdf) / 1 cm``, averaged over poses. One value per pose, not a sum
   over 226 spheres, so the term keeps the scale of the imitation term (a sum swamped it, #28).
@@ -106,6 +108,16 @@ def sphere_sdf(model: SphereModel, q: torch.Tensor, obs: dict[str, torch.Tensor]
     c = model(q)  # (B, T, S, 3)
     d = primitive_sdf(c.reshape(b, -1, 3), obs).amin(-1).reshape(b, t, -1) - model.radius
     return d.amin(-1)
+
+
+def point_distance_cm(model: SphereModel, q: torch.Tensor, expert_centres: torch.Tensor,
+                      per_row: bool = False) -> torch.Tensor:
+    """Task-space point matching: the mean distance (cm) between the moving sphere centres along the
+    chunk ``q (B, T, J)`` and ``expert_centres (B, T, S, 3)`` (``model`` of the expert's chunk), over
+    everything or (``per_row``) per row ``(B,)``. The norm is smoothed by 1 mm so its gradient stays
+    finite where the two coincide."""
+    d = 100.0 * torch.sqrt(((model(q) - expert_centres) ** 2).sum(-1) + 1e-6)
+    return d.mean(dim=(1, 2)) if per_row else d.mean()
 
 
 def hold_endpoint(q: torch.Tensor, end: torch.Tensor) -> torch.Tensor:

@@ -110,6 +110,14 @@ class ACTConfig:
     grad_clip: float = 10.0
     #: Training batch size (ACT: 8).
     batch_size: int = 32
+    #: Weight of the joint-space L1 imitation term (1: ACT's objective). With ``point_weight`` it may be
+    #: 0: task-space point matching in place of joint L1.
+    l1_weight: float = 1.0
+    #: Weight of task-space point matching (issue #28; Motion Policy Networks' imitation loss): the
+    #: mean distance (cm) between the runtime sphere model's moving sphere centres along the predicted
+    #: chunk and along the expert's (policy/collision.py). Joint L1 weighs a wrist roll that no scene
+    #: reveals like a shoulder swing; this weighs each joint by how far it moves the arm. 0: off.
+    point_weight: float = 0.0
     #: ARMOR-Policy v2 (issue #28, docs/policy.md "Objective v2"): weight of the clearance term, the
     #: kit's clearance rule against the row's true obstacles (policy/collision.py) on the chunk the
     #: runtime sends first (z = 0), its endpoint held at the expert's so the term can only bend the
@@ -187,9 +195,12 @@ class ACTConfig:
         if self.kl_free_bits < 0:
             raise bad("kl_free_bits", f"must be >= 0, got {self.kl_free_bits!r}")
         for key in ("collision_weight", "collision_margin_m", "zero_latent_weight", "endpoint_weight",
-                    "path_self_margin_m"):
-            if not isinstance(getattr(self, key), (int, float)) or getattr(self, key) < 0:
-                raise bad(key, f"must be a number >= 0, got {getattr(self, key)!r}")
+                    "path_self_margin_m", "l1_weight", "point_weight"):
+            v = getattr(self, key)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0:
+                raise bad(key, f"must be a number >= 0, got {v!r}")
+        if self.l1_weight == 0 and self.point_weight == 0:
+            raise bad("l1_weight", "and point_weight are both 0: nothing ties the policy to the expert")
         if self.path_push_head and not self.path_clearance:
             raise bad("path_push_head", "needs the push it moves along: set path_clearance too")
         if self.path_push_joints and not self.path_push_head:

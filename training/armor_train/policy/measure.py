@@ -8,7 +8,11 @@
   median distance between the final hand positions planned seeing and blind (the worse hand).
   ``l1_straight`` is the straight joint-space line's L1 on the same observations, the baseline that
   reads the gap: a gap whose seeing L1 is above it comes from a policy that is worse blinded, not
-  from one that imitates better by looking.
+  from one that imitates better by looking. ``points_cm``, ``points_cm_blind`` and
+  ``points_cm_straight`` are the same three in task space (the mean distance between the runtime
+  sphere model's moving sphere centres and the expert's, :func:`.collision.point_distance_cm`), and
+  ``blind_gap_points`` their gap: joint L1 counts a wrist roll that no scene reveals like a
+  shoulder swing, so the task-space gap shows looking that the joint gap dilutes.
 - **Candidate diversity** (does z carry alternatives?): N candidates per observation with the
   runtime's latents (``armor_runtime.planning.sampler.Planner``: z = 0 first, then N(0, scale^2)),
   ``diversity_cm`` is the median over observations of the spread of the candidates' final
@@ -29,6 +33,7 @@ from armor_runtime.core.contract import OBSERVATION_NAMES
 from armor_runtime.robot.model import RobotModel
 from armor_runtime.service.config import PlannerConfig
 
+from .collision import SphereModel, point_distance_cm
 from .kinematics import straight_line
 from .modeling_act import ACTPolicy
 
@@ -52,6 +57,8 @@ def blind_ablation(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk_obs:
     policy.eval()
     total = batch["qpos"].shape[0]
     err, err_blind, err_line, shift = 0.0, 0.0, 0.0, []
+    spheres = SphereModel(robot).to(_device(policy))
+    cm = np.zeros(3)  # seeing, blind, straight
     for s in range(0, total, chunk_obs):
         dev = _device(policy)
         q, g, d, v, a = (batch[k][s:s + chunk_obs].to(dev) for k in (*OBSERVATION_NAMES, "actions"))
@@ -61,15 +68,21 @@ def blind_ablation(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk_obs:
         blind = policy.predict_normalised(q, g, torch.zeros_like(d), torch.zeros_like(v), z)
         err += float((seen - target).abs().mean(dim=(1, 2)).sum())
         err_blind += float((blind - target).abs().mean(dim=(1, 2)).sum())
-        line = policy.normalise_actions(straight_line(q, g, a.shape[1]), q)
+        straight = straight_line(q, g, a.shape[1])
+        line = policy.normalise_actions(straight, q)
         err_line += float((line - target).abs().mean(dim=(1, 2)).sum())
-        hs = _hands(robot, policy.denormalise_actions(seen, q)[:, -1])
-        hb = _hands(robot, policy.denormalise_actions(blind, q)[:, -1])
-        shift.append(np.linalg.norm(hs - hb, axis=-1).max(axis=-1))
+        seen_q, blind_q = policy.denormalise_actions(seen, q), policy.denormalise_actions(blind, q)
+        shift.append(np.linalg.norm(_hands(robot, seen_q[:, -1]) - _hands(robot, blind_q[:, -1]), axis=-1).max(axis=-1))
+        expert = spheres(a.float())
+        for i, chunk in enumerate((seen_q, blind_q, straight)):
+            cm[i] += float(point_distance_cm(spheres, chunk.float(), expert)) * q.shape[0]
     policy.train(was)
     l1, l1_blind = err / total, err_blind / total
+    pts, pts_blind, pts_line = cm / total
     return {"l1": l1, "l1_blind": l1_blind, "blind_gap": (l1_blind - l1) / max(l1, 1e-9),
-            "l1_straight": err_line / total, "blind_shift_cm": float(np.median(np.concatenate(shift)) * 100)}
+            "l1_straight": err_line / total, "blind_shift_cm": float(np.median(np.concatenate(shift)) * 100),
+            "points_cm": pts, "points_cm_blind": pts_blind, "points_cm_straight": pts_line,
+            "blind_gap_points": (pts_blind - pts) / max(pts, 1e-9)}
 
 
 def runtime_latents(n: int, zdim: int, scale: float, rng: np.random.Generator) -> torch.Tensor:

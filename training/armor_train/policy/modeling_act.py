@@ -458,7 +458,9 @@ def kl_weight_at(cfg: ACTConfig, step: int) -> float:
 
 class ACTObjective(nn.Module):
     """The training loss, as a module so DistributedDataParallel can wrap it:
-    ``L1(pred, target) + beta * KL_fb``, z drawn from the behaviour encoder's posterior.
+    ``L1(pred, target) + beta * KL_fb``, z drawn from the behaviour encoder's posterior; with
+    ``point_weight`` the imitation term is ``l1_weight * L1 + point_weight * points`` (task-space point
+    matching, :func:`~.collision.point_distance_cm`), for the posterior chunk and for the z = 0 tie alike.
 
     With ``latent_dropout`` a share of the samples decode from a prior sample instead (their
     KL still counts). ``KL_fb`` is the KL with free bits: each latent dimension's batch-mean KL counts as at
@@ -470,8 +472,9 @@ class ACTObjective(nn.Module):
     def __init__(self, policy: ACTPolicy, robot=None):
         super().__init__()
         self.policy = policy
-        self.spheres = None  # the v2 clearance term needs the robot's sphere model (validation's loss goes without)
-        if policy.cfg.collision_weight > 0 and robot is not None:
+        # the v2 clearance and point terms need the robot's sphere model (validation's loss goes without)
+        self.spheres = None
+        if (policy.cfg.collision_weight > 0 or policy.cfg.point_weight > 0) and robot is not None:
             from .collision import SphereModel
 
             self.spheres = SphereModel(robot)
@@ -489,19 +492,34 @@ class ACTObjective(nn.Module):
         context = p.encode_observation(qpos, goal, depth, valid)  # once for both decodes below
         pred = p.decode(context, z)
         target = p.normalise_actions(actions, qpos)
-        l1 = (pred.float() - target).abs().mean()
+        points = self.spheres is not None and p.cfg.point_weight > 0
+        expert = self.spheres(actions.float()).detach() if points else None
+
+        def imitation(chunk: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+            """(joint L1, the weighted imitation term, the point distance or None) of a normalised chunk."""
+            l1 = (chunk.float() - target).abs().mean()
+            if not points:
+                return l1, p.cfg.l1_weight * l1, None
+            from .collision import point_distance_cm
+
+            cm = point_distance_cm(self.spheres, p.denormalise_actions(chunk, qpos).float(), expert)
+            return l1, p.cfg.l1_weight * l1 + p.cfg.point_weight * cm, cm
+
+        l1, term, cm = imitation(pred)
         per_dim = kl_per_dim(mu.float(), logvar.float())
         kl = per_dim.sum()
         fb = p.cfg.kl_free_bits
         kl_term = per_dim.clamp_min(fb).sum() if fb > 0 else kl
         beta = p.cfg.kl_weight if beta is None else beta
-        out = {"loss": l1 + beta * kl_term, "l1": l1, "kl": kl}
+        out = {"loss": term + beta * kl_term, "l1": l1, "kl": kl}
+        if cm is not None:
+            out["points"] = cm
         if self.spheres is not None and obstacles is not None:
             from .collision import clearance_hinge, hold_endpoint
 
             # the chunk the runtime sends first (z = 0), tied to imitation by its own L1 ...
             pred0 = p.decode(context, torch.zeros_like(z))
-            l1_zero = (pred0.float() - target).abs().mean()
+            l1_zero, tie, _ = imitation(pred0)
             # ... and its path with the endpoint held at the expert's: the clearance term can bend the
             # path but gains nothing by stopping short (a term on the raw chunk made the policy stand still)
             shaped = hold_endpoint(p.denormalise_actions(pred0, qpos).float(), actions[:, -1].float())
@@ -509,7 +527,7 @@ class ACTObjective(nn.Module):
             # ... and its last step to the expert's own (the shared weights carry the push on the
             # waypoints to the endpoint as well, so the hold above alone does not keep it)
             l1_end = (pred0[:, -1].float() - target[:, -1]).abs().mean()
-            out["loss"] = (out["loss"] + p.cfg.zero_latent_weight * l1_zero + p.cfg.endpoint_weight * l1_end
+            out["loss"] = (out["loss"] + p.cfg.zero_latent_weight * tie + p.cfg.endpoint_weight * l1_end
                            + collision_scale * p.cfg.collision_weight * hinge)
             out.update(l1_zero=l1_zero, collision=hinge, l1_end=l1_end)
         return out

@@ -47,11 +47,12 @@ CHECKPOINT_FORMAT = "armor-policy-checkpoint/2"
 #: Formats export and measure still read (weights and config are the same; /1 cannot resume).
 READABLE_FORMATS = ("armor-policy-checkpoint/1", CHECKPOINT_FORMAT)
 LOG_FIELDS = ("epoch", "step", "seconds", "samples_per_s", "lr", "kl_beta", "train_loss", "train_l1", "train_kl",
-              "train_l1_zero", "train_collision", "val_loss", "val_l1", "val_kl", "val_l1_prior", "val_l1_blind",
+              "train_l1_zero", "train_collision", "train_points", "val_loss", "val_l1", "val_kl", "val_l1_prior",
+              "val_l1_blind",
               "blind_gap", "blind_shift_cm", "diversity_cm", "diversity_multimodal_cm", "best_of_n_l1",
               "val_collide", "val_admitted", "val_progress", "val_admitted_progressing", "straight_collide",
-              "straight_admitted", "blind_admitted")
-TERMS = ("loss", "l1", "kl", "l1_zero", "collision")  # the objective's terms averaged per logging window
+              "straight_admitted", "blind_admitted", "val_points_cm", "blind_gap_points")
+TERMS = ("loss", "l1", "kl", "l1_zero", "collision", "points")  # the objective's terms averaged per logging window
 
 
 class Stopped(Exception):
@@ -283,12 +284,18 @@ def plot_log(log_path: Path, png: Path) -> None:
 
 
 def _write_row(log_path: Path, row: dict) -> None:
-    new_file = not log_path.exists()
+    """Append ``row``; a log begun by an older version keeps its own columns (a resumed run must not
+    shift them), so a field it lacks is left out of it."""
+    fields = LOG_FIELDS
+    if log_path.exists():
+        with log_path.open(newline="") as f:
+            fields = tuple(next(csv.reader(f), ())) or LOG_FIELDS
+    new_file = not log_path.exists() or log_path.stat().st_size == 0
     with log_path.open("a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         if new_file:
             w.writeheader()
-        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items() if k in LOG_FIELDS})
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items() if k in fields})
 
 
 def run_record(opts: TrainOptions, steps: int, rows_seen: int, seconds: float, data: dict, last: dict) -> dict:
@@ -410,7 +417,7 @@ def train(opts: TrainOptions) -> dict:
     collision = cfg.collision_weight > 0
     if collision:
         train_ds.load_obstacles()
-    objective = ACTObjective(policy, robot if collision else None)
+    objective = ACTObjective(policy, robot if collision or cfg.point_weight > 0 else None)
     if distributed:
         objective = torch.nn.parallel.DistributedDataParallel(
             objective, device_ids=[device.index] if device.type == "cuda" else None)
@@ -462,7 +469,8 @@ def train(opts: TrainOptions) -> dict:
                    **{f"val_{k}": v for k, v in val.items()}, "val_l1_blind": m["l1_blind"],
                    "blind_gap": m["blind_gap"], "blind_shift_cm": m["blind_shift_cm"],
                    "diversity_cm": m["diversity_cm"], "diversity_multimodal_cm": m["diversity_multimodal_cm"],
-                   "best_of_n_l1": m["best_of_n_l1"]}
+                   "best_of_n_l1": m["best_of_n_l1"], "val_points_cm": m["points_cm"],
+                   "blind_gap_points": m["blind_gap_points"]}
             _write_row(log_path, row)
             with contextlib.suppress(ImportError):  # matplotlib is in the train extra; the CSV is the record
                 plot_log(log_path, out / "curves.png")
