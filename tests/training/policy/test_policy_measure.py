@@ -79,6 +79,7 @@ def test_measure_and_card_commands(tmp_path, real_hash, capsys):
     assert probe["rows"] == m["observations"] and probe["train_rows"] > probe["rows"] and "l1_geometry" not in probe
     assert probe["l1_joints"] < 0.5 * probe["l1_straight"]
     assert probe["train_l1_joints"] < 0.5 * probe["train_l1_straight"]
+    assert probe["mse_joints"] < 0.3 * probe["mse_straight"]
     assert main(["measure", str(run / "best.pt"), str(tmp_path / "d"), "--split", "train", "--probe", "8"]) == 2
     assert "--probe fits on the train split" in capsys.readouterr().err
     assert main(["export", str(run / "best.pt"), "--out", str(tmp_path / "m.onnx")]) == 0

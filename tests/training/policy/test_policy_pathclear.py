@@ -321,3 +321,4 @@ def test_the_oracle_recovers_an_expert_made_of_the_geometry_and_bounds_the_gap(r
     # the linear probe reads the same geometry: fitted on this row, it reproduces the expert
     probe = linear_probe(policy, batch, batch, ridge=1e-6)
     assert probe["l1_geometry"] < 0.05 * probe["l1_straight"] and probe["l1_geometry"] == probe["train_l1_geometry"]
+    assert probe["mse_geometry"] < 0.01 * probe["mse_straight"]

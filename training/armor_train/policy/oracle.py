@@ -111,22 +111,25 @@ def linear_probe(policy: ACTPolicy, train: dict, held_out: dict, ridge: float = 
     fitted on ``train`` and scored on ``held_out`` (dicts of tensors: qpos, goal, depth, valid,
     actions): ``l1_straight`` (the line), ``l1_joints`` (from the joints) and, for a policy with path
     clearance, ``l1_geometry`` (joints and geometry), each also ``train_*`` on the rows fitted (what
-    over-fitting looks like)."""
+    over-fitting looks like), and each also as ``mse_*``: least squares minimises the squared error, so
+    the held-out MSE says whether the map predicts anything; the L1 is what the gates count."""
     splits = {"train_": train, "": held_out}
     line = {n: straight_line(b["qpos"].double(), b["goal"].double(), b["actions"].shape[1]) for n, b in splits.items()}
     inputs = {n: _probe_inputs(policy, b) for n, b in splits.items()}
     dev = (train["actions"].double() - line["train_"]).flatten(1)
 
-    def l1(n: str, chunk: torch.Tensor) -> float:
+    def score(n: str, name: str, chunk: torch.Tensor) -> dict[str, float]:
         q, a = splits[n]["qpos"], splits[n]["actions"]
-        return float((policy.normalise_actions(chunk.float(), q) - policy.normalise_actions(a, q)).abs().mean())
+        err = policy.normalise_actions(chunk.float(), q) - policy.normalise_actions(a, q)
+        return {f"{n}l1_{name}": float(err.abs().mean()), f"{n}mse_{name}": float((err ** 2).mean())}
 
-    out = {"ridge": ridge, "train_rows": int(len(dev)), "rows": int(held_out["qpos"].shape[0]),
-           **{f"{n}l1_straight": l1(n, line[n]) for n in splits}}
+    out = {"ridge": ridge, "train_rows": int(len(dev)), "rows": int(held_out["qpos"].shape[0])}
+    for n in splits:
+        out.update(score(n, "straight", line[n]))
     for i, name in enumerate(("joints", "geometry")):
         if inputs[""][i] is None:
             continue
         fit = _ridge(inputs["train_"][i], dev, ridge)
         for n in splits:
-            out[f"{n}l1_{name}"] = l1(n, line[n] + _apply(inputs[n][i], fit).reshape(line[n].shape))
+            out.update(score(n, name, line[n] + _apply(inputs[n][i], fit).reshape(line[n].shape)))
     return out
