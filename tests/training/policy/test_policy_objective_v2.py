@@ -150,21 +150,26 @@ def test_the_shipped_checkpoint_is_small_and_warm_starts(data, tmp_path):
     assert [h["steps"] for h in load_checkpoint(tmp_path / "warm" / "last.pt")[1]["history"]] == [20, 5]
 
 
+def _observations(cfg, batch: int):
+    """A batch for the objective: joints, depth in (0, 2) m, every zone valid, a chunk near qpos."""
+    g = torch.Generator().manual_seed(0)
+    q = torch.randn(batch, cfg.n_joints, generator=g) * 0.3
+    depth = torch.rand(batch, cfg.n_sensors, *cfg.image_hw, generator=g) * 2
+    actions = q[:, None] + 0.1 * torch.randn(batch, cfg.chunk, cfg.n_joints, generator=g)
+    return q, depth, torch.ones_like(depth), actions
+
+
 def test_the_endpoint_term_ties_the_first_chunks_last_step_to_the_experts(robot):
     """``endpoint_weight`` adds that weight times the z = 0 chunk's last-step L1 to the loss, nothing
     else, and its gradient reaches the network."""
     from armor_train.policy.configuration_act import preset
     from armor_train.policy.modeling_act import ACTObjective, ACTPolicy
 
-    g = torch.Generator().manual_seed(0)
     batch = 4
     scene = Scene((Obstacle("sphere", (0.3, 0.2, 0.0), (1, 0, 0, 0), (0.05,)),)).canonical()
     obs = obstacle_tensors([scene.to_json()] * batch)
     cfg = preset("tiny", n_sensors=4)
-    q = torch.randn(batch, cfg.n_joints, generator=g) * 0.3
-    depth = torch.rand(batch, cfg.n_sensors, *cfg.image_hw, generator=g) * 2
-    valid = torch.ones(batch, cfg.n_sensors, *cfg.image_hw)
-    actions = q[:, None] + 0.1 * torch.randn(batch, cfg.chunk, cfg.n_joints, generator=g)
+    q, depth, valid, actions = _observations(cfg, batch)
     losses = {}
     for w in (0.0, 3.0):
         torch.manual_seed(1)
@@ -207,13 +212,8 @@ def test_point_weight_adds_task_space_matching_and_l1_weight_can_drop_joint_l1(r
     from armor_train.policy.configuration_act import preset
     from armor_train.policy.modeling_act import ACTObjective, ACTPolicy
 
-    g = torch.Generator().manual_seed(0)
-    batch = 4
     cfg = preset("tiny", n_sensors=4)
-    q = torch.randn(batch, cfg.n_joints, generator=g) * 0.3
-    depth = torch.rand(batch, cfg.n_sensors, *cfg.image_hw, generator=g) * 2
-    valid = torch.ones(batch, cfg.n_sensors, *cfg.image_hw)
-    actions = q[:, None] + 0.1 * torch.randn(batch, cfg.chunk, cfg.n_joints, generator=g)
+    q, depth, valid, actions = _observations(cfg, 4)
     out = {}
     for l1w, pw in ((1.0, 0.0), (1.0, 0.05), (0.0, 0.05)):
         torch.manual_seed(1)
@@ -263,15 +263,12 @@ def test_the_full_preset_takes_the_v2_objective(robot):
     from armor_train.policy.configuration_act import preset
     from armor_train.policy.modeling_act import ACTObjective, ACTPolicy
 
-    g = torch.Generator().manual_seed(0)
     cfg = preset("full", n_sensors=4, collision_weight=1.0, endpoint_weight=10.0, l1_weight=0.0, point_weight=0.04)
     policy = ACTPolicy(cfg).train()
-    q = torch.randn(2, cfg.n_joints, generator=g) * 0.3
-    depth = torch.rand(2, cfg.n_sensors, *cfg.image_hw, generator=g) * 2
-    actions = q[:, None] + 0.1 * torch.randn(2, cfg.chunk, cfg.n_joints, generator=g)
+    q, depth, valid, actions = _observations(cfg, 2)
     scene = Scene((Obstacle("sphere", (0.3, 0.2, 0.0), (1, 0, 0, 0), (0.05,)),)).canonical()
-    out = ACTObjective(policy, robot)(q, q + 0.2, depth, torch.ones_like(depth), actions,
-                                      obstacles=obstacle_tensors([scene.to_json()] * 2))
+    obs = obstacle_tensors([scene.to_json()] * 2)
+    out = ACTObjective(policy, robot)(q, q + 0.2, depth, valid, actions, obstacles=obs)
     assert {"points", "collision", "l1_end", "l1_zero"} <= set(out) and torch.isfinite(out["loss"])
     out["loss"].backward()
     stem = [p for n, p in policy.named_parameters() if "backbone" in n]
