@@ -82,6 +82,8 @@ def test_measure_and_card_commands(tmp_path, real_hash, capsys):
     assert probe["mse_joints"] < 0.3 * probe["mse_straight"]
     assert main(["measure", str(run / "best.pt"), str(tmp_path / "d"), "--split", "train", "--probe", "8"]) == 2
     assert "--probe fits on the train split" in capsys.readouterr().err
+    assert main(["measure", str(run / "best.pt"), str(tmp_path / "d"), "--oracle"]) == 2
+    assert "--oracle needs a policy with path clearance" in capsys.readouterr().err
     assert main(["export", str(run / "best.pt"), "--out", str(tmp_path / "m.onnx")]) == 0
     assert main(["card", str(tmp_path / "m.onnx"), "--run", str(run), "--measure", str(run / "m.json"),
                  "--export-command", "armor-train export RUN/best.pt --out m.onnx", "--out",

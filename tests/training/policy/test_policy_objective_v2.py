@@ -61,6 +61,10 @@ def test_sphere_model_and_its_sdf_follow_the_numpy_rule(robot):
     moving = robot.moving_links()[robot.spheres.link]
     np.testing.assert_allclose(model(torch.as_tensor(q, dtype=torch.float32)).double().numpy(),
                                robot.sphere_centers(q)[:, :, moving], atol=1e-5)
+    with torch.autocast("cpu", dtype=torch.bfloat16):  # as training on a GPU runs it: the FK stays float32
+        half = model(torch.as_tensor(q, dtype=torch.float32))
+    assert half.dtype == torch.float32
+    np.testing.assert_allclose(half.double().numpy(), robot.sphere_centers(q)[:, :, moving], atol=1e-5)
     scenes = [_scene(rng), _scene(rng)]
     d = sphere_sdf(model, torch.as_tensor(q, dtype=torch.float32), obstacle_tensors([s.to_json() for s in scenes]))
     for i, sc in enumerate(scenes):  # the rule over the moving spheres, pose by pose
@@ -226,6 +230,18 @@ def test_point_weight_adds_task_space_matching_and_l1_weight_can_drop_joint_l1(r
     torch.testing.assert_close(both["loss"] - points["loss"], points["l1"], rtol=1e-4, atol=1e-5)
     points["loss"].backward()
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in policy.parameters())
+    # with the clearance term, the z = 0 tie is matched by points too (zero_latent_weight 1)
+    scene = Scene((Obstacle("sphere", (2.0, 2.0, 2.0), (1, 0, 0, 0), (0.05,)),)).canonical()  # far: hinge 0
+    obs = obstacle_tensors([scene.to_json()] * 4)
+    tied = {}
+    for pw in (0.0, 0.05):
+        torch.manual_seed(1)
+        policy = ACTPolicy(cfg.replace(point_weight=pw, collision_weight=0.5)).train()
+        torch.manual_seed(3)
+        tied[pw] = ACTObjective(policy, robot)(q, q + 0.2, depth, valid, actions, obstacles=obs)
+    a, b = tied[0.0], tied[0.05]
+    assert float(a["collision"].detach()) == 0 and float(b["points_zero"].detach()) > 0
+    torch.testing.assert_close(b["loss"] - a["loss"], 0.05 * (b["points"] + b["points_zero"]), rtol=1e-4, atol=1e-5)
     with pytest.raises(InputError, match="nothing ties"):
         ACTConfig(l1_weight=0.0)
     with pytest.raises(InputError, match="point_weight"):

@@ -293,32 +293,78 @@ def test_the_memo_returns_what_it_would_compute(clearance):
         clearance.memo = None
 
 
-def test_the_oracle_recovers_an_expert_made_of_the_geometry_and_bounds_the_gap(robot):
-    """policy/oracle.py: an expert that is the straight line plus half the bent path's displacement is
-    found exactly (L1 0 at gain 0.5, cosine 1, a large bound); an expert on the straight line leaves
-    the geometry nothing to gain (bound 0)."""
-    from armor_train.policy.gates import push_directions
-    from armor_train.policy.kinematics import straight_line
-    from armor_train.policy.oracle import BEND_GRID, displacement_oracle, linear_probe
-
+def _path_policy(robot, bend: int = 4, **extra) -> ACTPolicy:
     cfg = dict(n_sensors=40, sensor_encoder="mlp", sensor_pose=True, zone_points=True, layout="shared",
-               path_clearance=True, path_bend_steps=4)
+               path_clearance=True, path_bend_steps=bend, **extra)
     policy = ACTPolicy(preset("tiny", **cfg)).eval()
     policy.set_kinematics(robot, load_constellation(robot=robot))
+    return policy
+
+
+def test_the_oracle_finds_the_gains_of_an_expert_made_of_the_geometry(robot):
+    """policy/oracle.py: an expert that is the straight line plus half the bent path's displacement is
+    found exactly by one gain per row (cosine 1, a large gap); one made with a gain per joint only by
+    the joint family; an expert on the straight line leaves nothing to gain; nothing seen, nothing moves."""
+    from armor_train.policy.gates import push_directions
+    from armor_train.policy.kinematics import straight_line
+    from armor_train.policy.oracle import displacement_oracle
+
+    policy = _path_policy(robot)
     q, goal, depth, _ = _near_view(policy.cfg.latent_dim)
     valid = torch.ones_like(depth)
     with torch.no_grad():
         disp = push_directions(policy, q, goal, depth, valid)
     line = straight_line(q, goal, policy.cfg.chunk)
-    assert disp.abs().max() > 1e-2 and 0.5 in BEND_GRID
+    assert disp.abs().max() > 1e-2
     batch = {"qpos": q, "goal": goal, "depth": depth, "valid": valid, "actions": line + 0.5 * disp}
     got = displacement_oracle(policy, batch, robot)
-    assert got["l1_oracle"] < 1e-5 and got["l1_by_gain"][BEND_GRID.index(0.5)] == got["l1_oracle"]
-    assert got["l1_straight"] > 0.01 and got["blind_gap_bound"] > 100
-    assert got["cosine_median"] == pytest.approx(1.0, abs=1e-4) and got["points_cm_oracle"] < 0.11
+    assert got["l1_row"] < 1e-5 and got["l1_straight"] > 0.01 and got["l1_geometry"] > 0.01
+    assert got["gap_row"] > 100 and got["cosine_median"] == pytest.approx(1.0, abs=1e-4)
+    assert got["points_cm_row"] < 0.11 < got["points_cm_straight"] and got["moving_observations"] == 1
+    per_joint = torch.linspace(-1.0, 1.5, 14)
+    got = displacement_oracle(policy, {**batch, "actions": line + per_joint * disp}, robot)
+    assert got["l1_joint"] < 1e-5 < 0.1 * got["l1_row"] and got["l1_step"] > 1e-3
     on_line = displacement_oracle(policy, {**batch, "actions": line}, robot)
-    assert on_line["l1_oracle"] == on_line["l1_straight"] == 0 and on_line["blind_gap_bound"] == 0
-    # the linear probe reads the same geometry: fitted on this row, it reproduces the expert
-    probe = linear_probe(policy, batch, batch, ridge=1e-6)
-    assert probe["l1_geometry"] < 0.05 * probe["l1_straight"] and probe["l1_geometry"] == probe["train_l1_geometry"]
-    assert probe["mse_geometry"] < 0.01 * probe["mse_straight"]
+    assert on_line["l1_row"] == on_line["l1_straight"] == 0 and on_line["gap_row"] == 0
+    blind = displacement_oracle(policy, {**batch, "valid": torch.zeros_like(depth)}, robot)
+    assert blind["moving_observations"] == 0 and blind["l1_row"] == blind["l1_straight"]
+
+
+def test_the_linear_probe_reads_a_deviation_the_geometry_carries(robot):
+    """An expert that is the line plus 0.3 rad along the unit push, on 240 different views: fitted on 180, the
+    probe with the geometry predicts the 60 held-out ones; from the joints alone it cannot."""
+    from armor_train.policy.gates import push_directions
+    from armor_train.policy.kinematics import straight_line
+    from armor_train.policy.oracle import linear_probe
+
+    policy = _path_policy(robot, bend=0, chunk=3)  # the push alone: 3 x (14 + 2) + 3 x 14 + 42 inputs
+    gen = torch.Generator().manual_seed(0)
+    n = 240
+    q = _pose().float() + 0.1 * torch.randn(n, 14, generator=gen)
+    goal = q + 0.3
+    depth = 0.1 + 0.4 * torch.rand(n, 40, 8, 8, generator=gen)
+    valid = torch.ones_like(depth)
+    with torch.no_grad():
+        disp = push_directions(policy, q, goal, depth, valid)
+    rows = {"qpos": q, "goal": goal, "depth": depth, "valid": valid,
+            "actions": straight_line(q, goal, 3) + 0.3 * disp}
+    fit, held = ({k: v[sl] for k, v in rows.items()} for sl in (slice(0, 180), slice(180, None)))
+    probe = linear_probe(policy, fit, held, ridge=1e-4)
+    assert probe["l1_straight"] > 0.01 and probe["l1_geometry"] < 0.2 * min(probe["l1_joints"], probe["l1_straight"])
+    assert probe["mse_geometry"] < 0.05 * probe["mse_straight"] and probe["train_rows"] == 180
+
+
+def test_the_probe_does_not_shrink_the_mean_deviation(robot):
+    """The intercept is not penalised: a constant deviation is predicted as itself at any ridge."""
+    from armor_train.policy.kinematics import straight_line
+    from armor_train.policy.oracle import linear_probe
+
+    policy = ACTPolicy(preset("tiny", n_sensors=4)).eval()
+    gen = torch.Generator().manual_seed(1)
+    q = torch.randn(50, 14, generator=gen) * 0.3
+    goal = q + 0.2
+    depth = torch.rand(50, 4, 8, 8, generator=gen)
+    rows = {"qpos": q, "goal": goal, "depth": depth, "valid": torch.ones_like(depth),
+            "actions": straight_line(q, goal, policy.cfg.chunk) + 0.1}
+    probe = linear_probe(policy, rows, rows, ridge=100.0)
+    assert probe["l1_joints"] < 1e-4 * probe["l1_straight"]

@@ -37,10 +37,14 @@ def register(sub) -> None:
     p.add_argument("--gates", type=int, default=0, metavar="K",
                    help="also the v2 gate figures on K avoidance rows (MuJoCo collisions, runtime admission, "
                         "progress; the policy, blinded, the straight line and, for a policy with path "
-                        "clearance, the line pushed by fixed gains, and the displacement oracle) and gate A "
-                        "and B verdicts (docs/policy.md; default 0: off)")
+                        "clearance, the line pushed by fixed gains) and gate A and B verdicts "
+                        "(docs/policy.md; default 0: off)")
+    p.add_argument("--oracle", action="store_true",
+                   help="also the displacement oracle on the measured rows (policy/oracle.py; a policy with path "
+                        "clearance): the path clearance's displacement scaled as well as the expert allows")
     p.add_argument("--probe", type=int, default=0, metavar="N",
-                   help="also fit the linear probe (policy/oracle.py) on N rows of the train split and score it "
+                   help="also fit the linear probe (policy/oracle.py) on N random rows of the train split "
+                        "(--seed) and score it "
                         "on the measured rows: how well a least-squares map from the joints, and from the joints "
                         "plus the path clearance's geometry, predicts the expert's deviation from the straight "
                         "line (default 0: off)")
@@ -63,11 +67,15 @@ def run(args) -> int:
     for name in ("limit", "diversity_obs", "clearance", "gates", "probe"):
         if getattr(args, name) < 0:
             raise InputError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be >= 0")
+    if args.probe and args.split == "train":
+        raise InputError("--probe fits on the train split: measure another split (--split val)")
     if args.threads is not None:
         if args.threads < 1:
             raise InputError(f"--threads {args.threads}: must be at least 1")
         torch.set_num_threads(args.threads)
     policy, ck = load_checkpoint(args.checkpoint)
+    if args.oracle and getattr(policy, "path", None) is None:
+        raise InputError(f"{args.checkpoint}: --oracle needs a policy with path clearance (path_clearance=true)")
     ds = PolicyDataset(args.data, args.split, ck.get("sensor", "tof"))
     if ds.attrs["hash"] != ck["hash"]:
         raise InputError(f"{args.data}: data made for {ds.attrs['hash']}, the checkpoint for {ck['hash']}")
@@ -93,19 +101,16 @@ def run(args) -> int:
         verdicts = {k: gate_verdict(g, result["blind_gap"], k) for k in ("A", "B")}
         result["gates"] = {**g, **{f"gate_{k}": {name: {"value": v, "target": t, "met": bool(ok)}
                                                  for name, (v, t, ok) in vk.items()} for k, vk in verdicts.items()}}
-        if baseline_gains(policy):  # a policy with path clearance: what its geometry could imitate at best
-            from ..policy.oracle import displacement_oracle
+    if args.oracle:
+        from ..policy.oracle import displacement_oracle
 
-            result["oracle"] = displacement_oracle(policy, batch, robot)
+        result["oracle"] = displacement_oracle(policy, batch, robot)
     if args.probe:
         from ..policy.oracle import linear_probe
 
-        if args.split == "train":
-            raise InputError("--probe fits on the train split: measure another split (--split val)")
         fit = PolicyDataset(args.data, "train", ck.get("sensor", "tof"))
-        if len(fit) == 0:
-            raise InputError(f"{args.data}: no train rows to fit --probe on")
-        result["probe"] = linear_probe(policy, fit[torch.arange(min(args.probe, len(fit)))], batch)
+        rows = torch.randperm(len(fit), generator=torch.Generator().manual_seed(args.seed))[: args.probe]
+        result["probe"] = linear_probe(policy, fit[rows.sort().values], batch)
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:

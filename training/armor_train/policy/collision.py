@@ -54,6 +54,12 @@ class SphereModel(nn.Module):
         self.register_buffer("radius", torch.as_tensor(sp.radius[idx], dtype=torch.float32))
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
+        """In float32 even under autocast: ten chained bf16 matmuls put the centres mm to cm off, more
+        than the clearance margin's resolution and the point term's 1 mm smoothing."""
+        with torch.autocast(q.device.type, enabled=False):
+            return self._centres(q.float())
+
+    def _centres(self, q: torch.Tensor) -> torch.Tensor:
         lead = q.shape[:-1]
         pose = chain_poses(q.reshape(-1, q.shape[-1]), self.a, self.b, self.c, self.qidx, self.mount)  # (N, L, 4, 4)
         pose = pose[:, self.sphere_link]  # (N, S, 4, 4)

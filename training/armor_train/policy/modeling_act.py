@@ -519,7 +519,7 @@ class ACTObjective(nn.Module):
 
             # the chunk the runtime sends first (z = 0), tied to imitation by its own L1 ...
             pred0 = p.decode(context, torch.zeros_like(z))
-            l1_zero, tie, _ = imitation(pred0)
+            l1_zero, tie, cm0 = imitation(pred0)
             # ... and its path with the endpoint held at the expert's: the clearance term can bend the
             # path but gains nothing by stopping short (a term on the raw chunk made the policy stand still)
             shaped = hold_endpoint(p.denormalise_actions(pred0, qpos).float(), actions[:, -1].float())
@@ -530,6 +530,8 @@ class ACTObjective(nn.Module):
             out["loss"] = (out["loss"] + p.cfg.zero_latent_weight * tie + p.cfg.endpoint_weight * l1_end
                            + collision_scale * p.cfg.collision_weight * hinge)
             out.update(l1_zero=l1_zero, collision=hinge, l1_end=l1_end)
+            if cm0 is not None:
+                out["points_zero"] = cm0
         return out
 
 

@@ -1,24 +1,27 @@
-"""The displacement oracle: the most a policy that only scales the path clearance's geometry could imitate.
+"""The displacement oracle and the linear probe: how much the path clearance's geometry, and the
+joints, say about where the expert went.
 
 A policy with path clearance (policy/pathclear.py) moves the straight line along a displacement that
 is a fixed function of what it sees: the unit push, or the bent path's displacement. Blinded, the
-displacement is 0 and the policy is the straight line again. Choosing, for every observation, the
-gain along that displacement that lands closest to the expert (knowing the expert, which no policy
-does) gives the lowest L1, and task-space distance, that any such policy can reach; with the
-straight line as its blinded self, ``blind_gap_bound = (l1_straight - l1_oracle) / l1_oracle`` is
-the largest blind gap it can show. ``cosine_median`` is the median cosine between the expert's
-deviation from the line and the displacement: near 0, the geometry bends the line off the obstacles
-in a direction the expert did not take.
+displacement is 0. :func:`displacement_oracle` scales that displacement as well as the expert
+allows (knowing the expert, which no policy does), with the gains that minimise the L1 exactly
+(weighted medians, any sign): one gain per observation (``row``), one per chunk step (``step``, the
+push head's default) or one per joint (``joint``, ``path_push_joints`` with the same gain at every
+step). ``gap_*`` is the blind gap such a policy would show if its blinded self were the straight
+line. It is not a bound on a learned policy: the push head may set a gain per step *and* joint,
+and a residual decoder adds what it likes. It measures how much the geometry's own direction
+carries. ``cosine_median`` is the median cosine between the expert's deviation from the line and
+the displacement, over the observations where the displacement is not 0: near 0, the geometry
+takes the line off the obstacles in a direction the expert did not take.
 
-:func:`linear_probe` asks the same of a linear map instead of one gain: ridge regression from the
-joints (qpos, goal), and from the joints plus the path clearance's per-pose features and
-displacement, to the expert's deviation from the straight line, fitted on training rows and scored
-on held-out rows in the policy's normalised L1. If the best linear map does no better there than
-the straight line, what it reads does not carry the expert's path at that data size.
+:func:`linear_probe` asks the same of a linear map: ridge regression from the joints (qpos, goal),
+and from the joints plus the path clearance's per-step features and displacement, to the expert's
+deviation from the straight line, fitted on training rows and scored on held-out rows. If the best
+linear map does no better there than the straight line, what it reads carries nothing linear
+about the expert's path at that data size.
 
 Why they exist (issue #28, docs/policy.md "Gate A"): the bent line clears most of gate A's rows
-with no learned weights, yet every learned variant's blind gap stayed near 0. They say whether a
-better head could have found one, or whether the bound itself is small.
+with no learned weights, yet every learned variant's blind gap stayed near 0.
 """
 
 from __future__ import annotations
@@ -34,13 +37,32 @@ from .gates import push_directions
 from .kinematics import straight_line
 from .modeling_act import ACTPolicy
 
-#: Gains tried along a bent path's displacement (1: the bent line) and along the unit push (rad).
-BEND_GRID = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0)
-PUSH_GRID = (0.0, 0.03, 0.1, 0.2, 0.3, 0.5, 0.75)
+#: The oracle's families: which axes of the (B, k, J) chunk one gain spans.
+FAMILIES = {"row": (1, 2), "step": (2,), "joint": (1,)}
 
 
-def oracle_gains(policy: ACTPolicy) -> tuple[float, ...]:
-    return BEND_GRID if policy.path.bend_steps > 0 else PUSH_GRID
+def weighted_median(x: torch.Tensor, w: torch.Tensor, dims: tuple[int, ...]) -> torch.Tensor:
+    """The ``w``-weighted median of ``x`` over ``dims`` (kept as size 1): the ``g`` minimising
+    ``sum w |g - x|``; 0 where every weight is 0."""
+    keep = [d for d in range(x.dim()) if d not in dims]
+    perm = keep + list(dims)
+    xs, ws = x.permute(perm).flatten(len(keep)), w.permute(perm).flatten(len(keep))
+    order = xs.argsort(dim=-1)
+    xs, ws = xs.gather(-1, order), ws.gather(-1, order)
+    cum = ws.cumsum(-1)
+    idx = (cum < 0.5 * cum[..., -1:]).sum(-1, keepdim=True).clamp_max(xs.shape[-1] - 1)
+    g = torch.where(cum[..., -1:] > 0, xs.gather(-1, idx), torch.zeros_like(idx, dtype=xs.dtype))
+    shape = [x.shape[d] if d not in dims else 1 for d in range(x.dim())]
+    return g.reshape([shape[d] for d in keep] + [1] * len(dims)).permute(np.argsort(perm).tolist())
+
+
+def best_gains(deviation: torch.Tensor, disp: torch.Tensor, scale: torch.Tensor, dims: tuple[int, ...]) -> torch.Tensor:
+    """Gains over ``dims`` minimising ``sum |(g * disp - deviation) / scale|`` (a weighted median of
+    the ratios, weights ``|disp| / scale``): ``(B, k, J)`` arrays in, gains broadcastable to them out."""
+    w = disp.abs() / scale
+    moves = disp != 0
+    ratio = torch.where(moves, deviation / torch.where(moves, disp, torch.ones_like(disp)), torch.zeros_like(disp))
+    return weighted_median(ratio, w, dims)
 
 
 @torch.no_grad()
@@ -48,32 +70,38 @@ def displacement_oracle(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk
     """``batch``: dict of tensors (qpos, goal, depth, valid, actions); the policy must have path clearance."""
     if getattr(policy, "path", None) is None:
         raise ValueError("the displacement oracle needs a policy with path clearance")
-    gains = oracle_gains(policy)
     spheres = SphereModel(robot)
-    l1, cm, cos = [], [], []
+    names = ("straight", "geometry", *FAMILIES)
+    l1 = {n: [] for n in names}
+    cm = {n: [] for n in names}
+    cos = []
     for s in range(0, batch["qpos"].shape[0], chunk_obs):
         q, g, d, v, a = (batch[k][s:s + chunk_obs] for k in (*OBSERVATION_NAMES, "actions"))
-        disp = push_directions(policy, q, g, d, v)
-        line = straight_line(q, g, a.shape[1])
-        target, expert = policy.normalise_actions(a, q), spheres(a.float())
-        moved = [line + k * disp for k in gains]
-        l1.append(torch.stack([(policy.normalise_actions(x, q) - target).abs().mean(dim=(1, 2)) for x in moved], 1))
-        cm.append(torch.stack([point_distance_cm(spheres, x.float(), expert, per_row=True) for x in moved], 1))
-        dev, dd = (a - line).flatten(1), disp.flatten(1)
-        cos.append((dev * dd).sum(1) / (dev.norm(dim=1) * dd.norm(dim=1)).clamp_min(1e-9))
-    err, pts = torch.cat(l1), torch.cat(cm)
-    best, best_cm = err.min(1).values.mean().item(), pts.min(1).values.mean().item()
-    return {"gains": list(gains), "observations": int(err.shape[0]),
-            "l1_by_gain": err.mean(0).tolist(), "points_cm_by_gain": pts.mean(0).tolist(),
-            "l1_straight": err[:, 0].mean().item(), "l1_oracle": best,
-            "points_cm_straight": pts[:, 0].mean().item(), "points_cm_oracle": best_cm,
-            "blind_gap_bound": (err[:, 0].mean().item() - best) / max(best, 1e-9),
-            "cosine_median": float(np.median(torch.cat(cos).numpy()))}
+        disp = push_directions(policy, q, g, d, v).double()
+        line = straight_line(q, g, a.shape[1]).double()
+        dev = a.double() - line
+        chunks = {"straight": line, "geometry": line + disp}
+        for n, dims in FAMILIES.items():
+            chunks[n] = line + best_gains(dev, disp, policy.action_std.double(), dims) * disp
+        expert, target = spheres(a.float()), policy.normalise_actions(a, q)
+        for n, x in chunks.items():
+            l1[n].append((policy.normalise_actions(x.float(), q) - target).abs().mean(dim=(1, 2)))
+            cm[n].append(point_distance_cm(spheres, x.float(), expert, per_row=True))
+        moving = disp.flatten(1).norm(dim=1) > 1e-9
+        fd, fu = dev.flatten(1)[moving], disp.flatten(1)[moving]
+        cos.append((fd * fu).sum(1) / (fd.norm(dim=1) * fu.norm(dim=1)).clamp_min(1e-12))
+    err = {n: torch.cat(x).mean().item() for n, x in l1.items()}
+    pts = {n: torch.cat(x).mean().item() for n, x in cm.items()}
+    cosines = torch.cat(cos)
+    return {"observations": int(batch["qpos"].shape[0]), "moving_observations": int(cosines.numel()),
+            **{f"l1_{n}": err[n] for n in names}, **{f"points_cm_{n}": pts[n] for n in names},
+            **{f"gap_{n}": (err["straight"] - err[n]) / max(err[n], 1e-9) for n in FAMILIES},
+            "cosine_median": float(np.median(cosines.numpy())) if cosines.numel() else float("nan")}
 
 
 #: The probe's ridge weight per fitted row, on standardised features (a fixed share of the rows, so
-#: the shrinkage means the same at any data size; on gate A's 3 343 avoidance rows the held-out error
-#: was flat from 1e3 to 1e4 in all and rose below 1e2: more features than the rows support).
+#: the shrinkage means the same at any data size; on gate A's 3 343 avoidance rows alone the held-out
+#: error was flat from 0.3 to 3 per row and rose below 0.03: more features than the rows support).
 PROBE_RIDGE = 0.25
 
 
@@ -96,7 +124,9 @@ def _probe_inputs(policy: ACTPolicy, batch: dict, chunk_obs: int = 64) -> tuple[
 def _ridge(x: torch.Tensor, y: torch.Tensor, ridge: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     mu, sd = x.mean(0), x.std(0, correction=0) + 1e-6
     xs = torch.cat([(x - mu) / sd, torch.ones(len(x), 1, dtype=x.dtype)], 1)
-    w = torch.linalg.solve(xs.T @ xs + ridge * len(x) * torch.eye(xs.shape[1], dtype=x.dtype), xs.T @ y)
+    penalty = torch.eye(xs.shape[1], dtype=x.dtype) * ridge * len(x)
+    penalty[-1, -1] = 0.0  # the intercept (the mean deviation) is not shrunk
+    w = torch.linalg.solve(xs.T @ xs + penalty, xs.T @ y)
     return mu, sd, w
 
 

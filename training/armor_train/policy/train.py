@@ -172,12 +172,13 @@ def batches(ds: PolicyDataset, indices: torch.Tensor, size: int):
 
 @torch.no_grad()
 def evaluate(policy: ACTPolicy, ds: PolicyDataset, device: torch.device, beta: float,
-             batch_size: int = 128) -> dict[str, float]:
-    """Validation: loss (at weight ``beta``) with the posterior z (what training minimises)
-    and L1 with z = 0 (what the deployed policy does for N = 1)."""
+             batch_size: int = 128, robot=None) -> dict[str, float]:
+    """Validation: loss (at weight ``beta``) with the posterior z (the imitation and KL terms training
+    minimises; with ``robot``, point matching's too; the clearance term needs the rows' obstacles and
+    is left out) and L1 with z = 0 (what the deployed policy does for N = 1)."""
     was_training = policy.training
     policy.eval()
-    objective = ACTObjective(policy)
+    objective = ACTObjective(policy, robot).to(device)
     sums = {"loss": 0.0, "l1": 0.0, "kl": 0.0, "l1_prior": 0.0}
     n = 0
     for batch in batches(ds, torch.arange(len(ds)), batch_size):
@@ -417,7 +418,8 @@ def train(opts: TrainOptions) -> dict:
     collision = cfg.collision_weight > 0
     if collision:
         train_ds.load_obstacles()
-    objective = ACTObjective(policy, robot if collision or cfg.point_weight > 0 else None)
+    # .to: the sphere model's buffers are built here, after the policy moved (on CUDA they were left behind)
+    objective = ACTObjective(policy, robot if collision or cfg.point_weight > 0 else None).to(device)
     if distributed:
         objective = torch.nn.parallel.DistributedDataParallel(
             objective, device_ids=[device.index] if device.type == "cuda" else None)
@@ -435,7 +437,7 @@ def train(opts: TrainOptions) -> dict:
     t0 = time.perf_counter()
     deadline = None if opts.max_minutes is None else t0 + 60 * opts.max_minutes - elapsed0
     row: dict = {}
-    window = {**dict.fromkeys(TERMS, 0.0), "seen": 0, "t": time.perf_counter()}
+    window = {"seen": 0, "t": time.perf_counter()}  # and each term the objective returned (others stay blank)
 
     def checkpoint(epoch: int, batch_pos: int, n_batches: int, validate: bool) -> None:
         """Validate (optional), log, plot and save last.pt (and best.pt on a better z = 0 L1).
@@ -456,7 +458,7 @@ def train(opts: TrainOptions) -> dict:
             beta = kl_weight_at(cfg, step)
             # validation draws its own random numbers: training continues exactly as without it
             with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
-                val = evaluate(policy, val_ds, device, beta)
+                val = evaluate(policy, val_ds, device, beta, robot=robot if cfg.point_weight > 0 else None)
                 m = measure(policy, measure_batch, robot, diversity_obs=opts.measure_obs,
                             scale=RUNTIME_LATENT_SCALE, seed=opts.seed)
                 gates = gate_figures(policy, val_ds, robot, opts, gate_ctx) if opts.gate_rows else {}
@@ -489,7 +491,8 @@ def train(opts: TrainOptions) -> dict:
                       f"val L1 z=0 {val['l1_prior']:.4f}, blind {m['l1_blind']:.4f} (gap {100 * m['blind_gap']:.0f} %, "
                       f"shift {m['blind_shift_cm']:.1f} cm), KL {val['kl']:.3f}, spread {m['diversity_cm']:.2f} cm | "
                       f"{row['samples_per_s']:.0f} samples/s", flush=True)
-            window.update(**dict.fromkeys(TERMS, 0.0), seen=0, t=time.perf_counter())
+            window.clear()
+            window.update(seen=0, t=time.perf_counter())
         else:
             state["last"] = row
             save_checkpoint(last_path, **state)
@@ -544,7 +547,7 @@ def train(opts: TrainOptions) -> dict:
                     window["seen"] += m
                     for k in TERMS:
                         if k in terms:
-                            window[k] += float(terms[k].detach()) * m
+                            window[k] = window.get(k, 0.0) + float(terms[k].detach()) * m
                     if opts.max_steps is not None and step >= opts.max_steps:
                         stop_reason = "max_steps"
                     elif deadline and time.perf_counter() > deadline:
