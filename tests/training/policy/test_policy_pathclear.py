@@ -304,7 +304,8 @@ def _path_policy(robot, bend: int = 4, **extra) -> ACTPolicy:
 def test_the_oracle_finds_the_gains_of_an_expert_made_of_the_geometry(robot):
     """policy/oracle.py: an expert that is the straight line plus half the bent path's displacement is
     found exactly by one gain per row (cosine 1, a large gap); one made with a gain per joint only by
-    the joint family; an expert on the straight line leaves nothing to gain; nothing seen, nothing moves."""
+    the joint family, not by its blind control (a bump), which finds a bump-made expert instead; an
+    expert on the straight line leaves nothing to gain; nothing seen, nothing moves."""
     from armor_train.policy.gates import push_directions
     from armor_train.policy.kinematics import straight_line
     from armor_train.policy.oracle import displacement_oracle
@@ -324,6 +325,11 @@ def test_the_oracle_finds_the_gains_of_an_expert_made_of_the_geometry(robot):
     per_joint = torch.linspace(-1.0, 1.5, 14)
     got = displacement_oracle(policy, {**batch, "actions": line + per_joint * disp}, robot)
     assert got["l1_joint"] < 1e-5 < 0.1 * got["l1_row"] and got["l1_step"] > 1e-3
+    assert got["l1_bump_joint"] > 100 * got["l1_joint"]  # the control, which sees nothing, cannot
+    k = policy.cfg.chunk
+    bump = torch.sin(torch.pi * torch.arange(1, k + 1) / k)[None, :, None] * per_joint
+    got = displacement_oracle(policy, {**batch, "actions": line + 0.2 * bump}, robot)
+    assert got["l1_bump_joint"] < 1e-5 < got["l1_joint"]  # ... and an expert that is a bump it finds
     on_line = displacement_oracle(policy, {**batch, "actions": line}, robot)
     assert on_line["l1_row"] == on_line["l1_straight"] == 0 and on_line["gap_row"] == 0
     blind = displacement_oracle(policy, {**batch, "valid": torch.zeros_like(depth)}, robot)

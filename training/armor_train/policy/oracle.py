@@ -10,9 +10,12 @@ push head's default) or one per joint (``joint``, ``path_push_joints`` with the 
 step). ``gap_*`` is the blind gap such a policy would show if its blinded self were the straight
 line. It is not a bound on a learned policy: the push head may set a gain per step *and* joint,
 and a residual decoder adds what it likes. It measures how much the geometry's own direction
-carries. ``cosine_median`` is the median cosine between the expert's deviation from the line and
-the displacement, over the observations where the displacement is not 0: near 0, the geometry
-takes the line off the obstacles in a direction the expert did not take.
+carries, against its control, ``bump_joint``: the joint family on a displacement that sees nothing,
+the same bump ``sin(pi t / k)`` on every joint. Where the control comes as close, the gains (chosen
+knowing the expert) did the work, not the geometry. ``cosine_median`` is the median cosine between
+the expert's deviation from the line and the displacement, over the observations where the
+displacement is not 0: near 0, the geometry takes the line off the obstacles in a direction the
+expert did not take.
 
 :func:`linear_probe` asks the same of a linear map: ridge regression from the joints (qpos, goal),
 and from the joints plus the path clearance's per-step features and displacement, to the expert's
@@ -71,7 +74,7 @@ def displacement_oracle(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk
     if getattr(policy, "path", None) is None:
         raise ValueError("the displacement oracle needs a policy with path clearance")
     spheres = SphereModel(robot)
-    names = ("straight", "geometry", *FAMILIES)
+    names = ("straight", "geometry", *FAMILIES, "bump_joint")
     l1 = {n: [] for n in names}
     cm = {n: [] for n in names}
     cos = []
@@ -81,8 +84,13 @@ def displacement_oracle(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk
         line = straight_line(q, g, a.shape[1]).double()
         dev = a.double() - line
         chunks = {"straight": line, "geometry": line + disp}
+        std = policy.action_std.double()
         for n, dims in FAMILIES.items():
-            chunks[n] = line + best_gains(dev, disp, policy.action_std.double(), dims) * disp
+            chunks[n] = line + best_gains(dev, disp, std, dims) * disp
+        # the control: the joint family on a bump that sees nothing (sin(pi t), 0 at qpos and at the goal)
+        k = a.shape[1]
+        bump = torch.sin(torch.pi * torch.arange(1, k + 1, dtype=torch.float64) / k)[None, :, None].expand_as(dev)
+        chunks["bump_joint"] = line + best_gains(dev, bump, std, FAMILIES["joint"]) * bump
         expert, target = spheres(a.float()), policy.normalise_actions(a, q)
         for n, x in chunks.items():
             l1[n].append((policy.normalise_actions(x.float(), q) - target).abs().mean(dim=(1, 2)))
@@ -95,7 +103,7 @@ def displacement_oracle(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk
     cosines = torch.cat(cos)
     return {"observations": int(batch["qpos"].shape[0]), "moving_observations": int(cosines.numel()),
             **{f"l1_{n}": err[n] for n in names}, **{f"points_cm_{n}": pts[n] for n in names},
-            **{f"gap_{n}": (err["straight"] - err[n]) / max(err[n], 1e-9) for n in FAMILIES},
+            **{f"gap_{n}": (err["straight"] - err[n]) / max(err[n], 1e-9) for n in (*FAMILIES, "bump_joint")},
             "cosine_median": float(np.median(cosines.numpy())) if cosines.numel() else float("nan")}
 
 
