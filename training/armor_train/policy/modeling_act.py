@@ -472,7 +472,8 @@ class ACTObjective(nn.Module):
     def __init__(self, policy: ACTPolicy, robot=None):
         super().__init__()
         self.policy = policy
-        # the v2 clearance and point terms need the robot's sphere model (validation's loss goes without)
+        # the v2 clearance and point terms need the robot's sphere model (validation passes the robot for
+        # the point term only: it has no obstacles for the clearance term)
         self.spheres = None
         if (policy.cfg.collision_weight > 0 or policy.cfg.point_weight > 0) and robot is not None:
             from .collision import SphereModel

@@ -48,8 +48,7 @@ CHECKPOINT_FORMAT = "armor-policy-checkpoint/2"
 READABLE_FORMATS = ("armor-policy-checkpoint/1", CHECKPOINT_FORMAT)
 LOG_FIELDS = ("epoch", "step", "seconds", "samples_per_s", "lr", "kl_beta", "train_loss", "train_l1", "train_kl",
               "train_l1_zero", "train_collision", "train_points", "val_loss", "val_l1", "val_kl", "val_l1_prior",
-              "val_l1_blind",
-              "blind_gap", "blind_shift_cm", "diversity_cm", "diversity_multimodal_cm", "best_of_n_l1",
+              "val_l1_blind", "blind_gap", "blind_shift_cm", "diversity_cm", "diversity_multimodal_cm", "best_of_n_l1",
               "val_collide", "val_admitted", "val_progress", "val_admitted_progressing", "straight_collide",
               "straight_admitted", "blind_admitted", "val_points_cm", "blind_gap_points")
 TERMS = ("loss", "l1", "kl", "l1_zero", "collision", "points")  # the objective's terms averaged per logging window
