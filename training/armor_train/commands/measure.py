@@ -74,7 +74,7 @@ def run(args) -> int:
             raise InputError(f"--threads {args.threads}: must be at least 1")
         torch.set_num_threads(args.threads)
     policy, ck = load_checkpoint(args.checkpoint)
-    if args.oracle and getattr(policy, "path", None) is None:
+    if args.oracle and policy.path is None:
         raise InputError(f"{args.checkpoint}: --oracle needs a policy with path clearance (path_clearance=true)")
     ds = PolicyDataset(args.data, args.split, ck.get("sensor", "tof"))
     if ds.attrs["hash"] != ck["hash"]:

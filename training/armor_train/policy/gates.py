@@ -97,8 +97,7 @@ def push_directions(policy: ACTPolicy, qpos, goal, depth, valid) -> torch.Tensor
     the bent path's displacement (rad). The straight line moved by a fixed gain along it is the
     baseline that exposes a push head which learned nothing beyond a constant gain; for a bent path,
     gain 1 is the bent line itself."""
-    pose = policy.kinematics(qpos)
-    return policy.path(qpos, goal, *policy.path.points(depth, valid, *pose, policy.kinematics.rays))[1]
+    return policy.path_geometry(qpos, goal, depth, valid)[1]
 
 
 @torch.no_grad()

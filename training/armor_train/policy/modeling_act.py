@@ -49,6 +49,7 @@ from torch import nn
 
 from armor_runtime.core.errors import InputError
 
+from .collision import SphereModel, clearance_hinge, hold_endpoint, point_distance_cm
 from .configuration_act import ACTConfig
 from .kinematics import POSITION_SCALE_M, SensorKinematics, straight_line
 
@@ -385,10 +386,17 @@ class ACTPolicy(nn.Module):
             parts.append(F.pad(line, (0, self.cfg.dim_model - self.cfg.n_joints)))
         return torch.cat(parts, dim=1)
 
+    def path_geometry(self, qpos, goal, depth, valid, pose=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The path clearance's input for an observation, none of it learned: the per-step feature and
+        what the push head moves along (policy/pathclear.py). ``pose``: ``self.kinematics(qpos)`` if
+        already computed."""
+        pose = self.kinematics(qpos) if pose is None else pose
+        return self.path(qpos, goal, *self.path.points(depth, valid, *pose, self.kinematics.rays))
+
     def path_tokens(self, qpos, goal, depth, valid, pose) -> list[torch.Tensor]:
         """The per-query path embeddings and, with the push head, what it moves along (zero-padded)."""
         with torch.no_grad():  # fixed geometry of the inputs: nothing to learn through it
-            feat, push = self.path(qpos, goal, *self.path.points(depth, valid, *pose, self.kinematics.rays))
+            feat, push = self.path_geometry(qpos, goal, depth, valid, pose)
         parts = [self.path_proj(feat)]
         if self.push_gain is not None:  # what the head moves along, zero-padded to a token's width
             parts.append(F.pad(push, (0, self.cfg.dim_model - self.cfg.n_joints)))
@@ -476,8 +484,6 @@ class ACTObjective(nn.Module):
         # the point term only: it has no obstacles for the clearance term)
         self.spheres = None
         if (policy.cfg.collision_weight > 0 or policy.cfg.point_weight > 0) and robot is not None:
-            from .collision import SphereModel
-
             self.spheres = SphereModel(robot)
 
     def forward(self, qpos, goal, depth, valid, actions, beta: float | None = None, obstacles=None,
@@ -501,8 +507,6 @@ class ACTObjective(nn.Module):
             l1 = (chunk.float() - target).abs().mean()
             if not points:
                 return l1, p.cfg.l1_weight * l1, None
-            from .collision import point_distance_cm
-
             cm = point_distance_cm(self.spheres, p.denormalise_actions(chunk, qpos).float(), expert)
             return l1, p.cfg.l1_weight * l1 + p.cfg.point_weight * cm, cm
 
@@ -516,8 +520,6 @@ class ACTObjective(nn.Module):
         if cm is not None:
             out["points"] = cm
         if self.spheres is not None and obstacles is not None:
-            from .collision import clearance_hinge, hold_endpoint
-
             # the chunk the runtime sends first (z = 0), tied to imitation by its own L1 ...
             pred0 = p.decode(context, torch.zeros_like(z))
             l1_zero, tie, cm0 = imitation(pred0)

@@ -71,7 +71,7 @@ def best_gains(deviation: torch.Tensor, disp: torch.Tensor, scale: torch.Tensor,
 @torch.no_grad()
 def displacement_oracle(policy: ACTPolicy, batch: dict, robot: RobotModel, chunk_obs: int = 64) -> dict:
     """``batch``: dict of tensors (qpos, goal, depth, valid, actions); the policy must have path clearance."""
-    if getattr(policy, "path", None) is None:
+    if policy.path is None:
         raise ValueError("the displacement oracle needs a policy with path clearance")
     spheres = SphereModel(robot)
     names = ("straight", "geometry", *FAMILIES, "bump_joint")
@@ -118,13 +118,11 @@ def _probe_inputs(policy: ACTPolicy, batch: dict, chunk_obs: int = 64) -> tuple[
     """Per row: the joints ``[qpos, goal, goal - qpos]`` and (with path clearance) the geometry."""
     q, g = batch["qpos"].double(), batch["goal"].double()
     joints = torch.cat([q, g, g - q], 1)
-    if getattr(policy, "path", None) is None:
+    if policy.path is None:
         return joints, None
     geo = []
     for s in range(0, q.shape[0], chunk_obs):
-        qq, gg, d, v = (batch[k][s:s + chunk_obs] for k in OBSERVATION_NAMES)
-        points, ok = policy.path.points(d, v, *policy.kinematics(qq), policy.kinematics.rays)
-        feat, push = policy.path(qq, gg, points, ok)
+        feat, push = policy.path_geometry(*(batch[k][s:s + chunk_obs] for k in OBSERVATION_NAMES))
         geo.append(torch.cat([feat.flatten(1), push.flatten(1)], 1).double())
     return joints, torch.cat([joints, torch.cat(geo)], 1)
 
