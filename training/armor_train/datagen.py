@@ -450,17 +450,40 @@ class _exo_pool:
 
 
 def _start_pool(ctx, workers: int, initargs: tuple):
-    """A worker pool whose workers never see Ctrl-C, not even while they start: the parent ignores
-    SIGINT while the pool (and the fork server, on first use) comes up, so they inherit the
-    disposition. A worker interrupted while importing numpy printed a fork-server traceback; the
-    parent stops the pool itself."""
-    main = _main_thread()
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-    try:
+    """A worker pool whose workers never see Ctrl-C, not even while they start, and a Ctrl-C during
+    its start that is not lost.
+
+    The workers must inherit an ignored SIGINT: a worker interrupted while importing numpy printed
+    a fork-server traceback (the parent stops the pool itself). An ignored signal survives ``exec``,
+    so the fork server is started while the parent ignores SIGINT, and every worker it forks
+    inherits that. The workers' own start takes seconds on a busy machine; a Ctrl-C then used to be
+    ignored by the parent too, and the run went on to its end. Now the parent only notes it while
+    the pool comes up (not interrupting its hand-shake with the fork server), then stops the new pool
+    and raises it. Under ``spawn`` (Windows) each worker is its own ``exec``: the parent ignores
+    SIGINT for the whole start, as before."""
+    if not _main_thread():
         return ctx.Pool(workers, initializer=_init_worker, initargs=initargs)
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        if ctx.get_start_method() == "spawn":
+            return ctx.Pool(workers, initializer=_init_worker, initargs=initargs)
+        if ctx.get_start_method() == "forkserver":
+            from multiprocessing import forkserver
+
+            forkserver.ensure_running()  # exec'd now: it, and each worker it forks, ignores Ctrl-C
     finally:
-        if main:
-            signal.signal(signal.SIGINT, old)
+        signal.signal(signal.SIGINT, old)
+    held: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        pool = ctx.Pool(workers, initializer=_init_worker, initargs=initargs)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if held:  # the user's Ctrl-C, held back while the pool started
+        pool.terminate()
+        pool.join()
+        raise KeyboardInterrupt
+    return pool
 
 
 def _terminate(signum, frame):

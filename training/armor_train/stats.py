@@ -87,10 +87,13 @@ def admission_stats(ds, strategy: np.ndarray, robot, max_rows: int = ADMISSION_R
     return out
 
 
-def dataset_stats(data, robot=None, admission_rows: int = ADMISSION_ROWS) -> dict:
+def dataset_stats(data, robot=None, admission_rows: int = ADMISSION_ROWS, ambiguity_rows: int = 0) -> dict:
     """The figures of ``armor-train stats`` for one dataset (folder or shard files); ``admission_rows``
-    caps the avoidance rows checked by the runtime (0: no admission figures)."""
+    caps the avoidance rows checked by the runtime (0: no admission figures), ``ambiguity_rows`` the
+    avoidance observations of the bounds on what looking could win (ambiguity.py; 0: none)."""
     from armor_runtime.robot.model import RobotModel
+
+    from .ambiguity import ambiguity
 
     robot = robot or RobotModel.load()
     with DatasetReader(*([data] if isinstance(data, (str, Path)) else data)) as ds:
@@ -102,6 +105,8 @@ def dataset_stats(data, robot=None, admission_rows: int = ADMISSION_ROWS) -> dic
         scene_json = ds.column("scene")
         attrs = ds.attrs
         admitted = admission_stats(ds, cols["strategy"], robot, admission_rows) if admission_rows > 0 else {}
+        looking = (ambiguity(ds, cols["strategy"], cols["seed"], robot, ambiguity_rows)
+                   if ambiguity_rows > 0 else {})
     strategy = cols["strategy"]
     first = cols["mode"] == 0 if v4 else np.ones(len(strategy), bool)  # one row per scene
     speed = speed_ratio(cols["qpos"], cols["actions"], float(attrs["rate_hz"]), robot.velocity_limit)
@@ -136,6 +141,8 @@ def dataset_stats(data, robot=None, admission_rows: int = ADMISSION_ROWS) -> dic
         out["per_strategy"][name] = s
     if admitted:
         out["admission"] = admitted
+    if looking:
+        out["ambiguity"] = looking
     if not v4:
         out["missing"] = "generator v3 file: no straight-line, multimodal, source or fallback columns"
     return out
@@ -178,6 +185,10 @@ def format_stats(st: dict) -> str:
             lines.append(f"  perceived points off the surface (within 0.2 m of the robot, |SDF| to the true "
                          f"obstacles, cm): median {100 * e['p50']:.2f}, p95 {100 * e['p95']:.2f}, "
                          f"p99 {100 * e['p99']:.2f}")
+    if "ambiguity" in st:
+        from .ambiguity import format_ambiguity
+
+        lines += format_ambiguity(st["ambiguity"])
     if "missing" in st:
         lines.append(f"not reported: {st['missing']}")
     return "\n".join(lines)

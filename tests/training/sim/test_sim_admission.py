@@ -43,11 +43,19 @@ def test_the_runtime_admits_v5_experts_and_refuses_the_straight_line(v5_set):
 def test_stats_prints_the_admitted_shares(v5_set, tmp_path, capsys):
     js = tmp_path / "s.json"
     assert cli_main(["stats", str(v5_set), "--png", str(tmp_path / "s.png"), "--json", str(js),
-                     "--admission-rows", "40"]) == 0
+                     "--admission-rows", "40", "--ambiguity-rows", "12"]) == 0
     out = capsys.readouterr().out
     assert "runtime admission (tof, 40 avoidance rows" in out and "straight line admitted" in out
-    assert json.loads(js.read_text())["admission"]["tof"]["rows"] == 40
+    got = json.loads(js.read_text())
+    assert got["admission"]["tof"]["rows"] == 40
+    # the bounds on what looking could win, on real v5 rows: a real seen cloud clears some detours, not all
+    amb = got["ambiguity"]
+    assert amb["observations"] == 12 and amb["rows"] >= 12 and "what looking could win (tof, 12 avoidance" in out
+    assert 0 < amb["library_clear_share"] < 1
+    assert amb["l1_best"] <= amb["l1_best_clear"] <= amb["l1_smallest_clear"] + 1e-12
+    assert amb["l1_mode_median"] < amb["l1_straight"]
     assert cli_main(["stats", str(v5_set), "--admission-rows", "-1"]) == 2
+    assert cli_main(["stats", str(v5_set), "--ambiguity-rows", "-1"]) == 2
 
 
 def test_add_exo_renders_the_same_images_as_inline_exo_and_resumes(tmp_path):

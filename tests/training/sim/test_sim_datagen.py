@@ -1,6 +1,7 @@
 """Data generation end to end: bytes by seed, shards, resume, the reader, splits, the CLI."""
 
 import json
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -268,10 +269,77 @@ def test_independent_checker_agrees_with_the_generator(one_shard):
     assert checker.path_clearance(np.zeros((1, 14)), checker.obstacles(inside)) < -0.03
 
 
+def test_importing_the_simulator_starts_no_gl_library_probe():
+    """MuJoCo's OpenGL renderer is never used: pyGLFW, which probes its libraries in subprocesses at
+    import (a Ctrl-C then left one printing a BrokenPipeError traceback), is not loaded; a user's own
+    MUJOCO_GL is kept."""
+    import os
+    import subprocess
+    import sys
+
+    code = "import os, sys, armor_train.sim.simulator; print('glfw' in sys.modules, os.environ['MUJOCO_GL'])"
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    got = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert got.stdout.split() == ["False", "disable"]
+    code = "import os, armor_train; print(os.environ['MUJOCO_GL'])"
+    got = subprocess.run([sys.executable, "-c", code], env={**env, "MUJOCO_GL": "egl"}, capture_output=True,
+                         text=True, check=True)
+    assert got.stdout.strip() == "egl"
+
+
+def test_a_ctrl_c_while_the_pool_starts_is_held_back_not_lost():
+    """The workers' start takes seconds on a busy machine; a Ctrl-C then used to be ignored, and the
+    run went on to its end. It is now raised once the pool is up, and the pool is stopped; the fork
+    server, whose forks are the workers, still ignores Ctrl-C."""
+    import multiprocessing as mp
+    import os
+    import signal
+    from multiprocessing import forkserver
+
+    from armor_train.datagen import _start_pool
+
+    class Pool:
+        stopped = False
+
+        def terminate(self):
+            Pool.stopped = True
+
+        def join(self):
+            pass
+
+    class Ctx:
+        def get_start_method(self):
+            return "forkserver"
+
+        def Pool(self, *args, **kwargs):  # noqa: N802 - multiprocessing's name
+            os.kill(os.getpid(), signal.SIGINT)  # the user's Ctrl-C, mid-start
+            return Pool()
+
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        _start_pool(Ctx(), 2, ())
+    assert Pool.stopped and signal.getsignal(signal.SIGINT) is before
+    server = forkserver._forkserver._forkserver_pid
+    status = Path(f"/proc/{server}/status").read_text().splitlines()
+    ignored = int(next(line for line in status if line.startswith("SigIgn:")).split()[1], 16)
+    assert ignored & (1 << (signal.SIGINT - 1))  # the fork server (so each worker) ignores Ctrl-C
+
+    class Quiet(Ctx):
+        def Pool(self, *args, **kwargs):  # noqa: N802
+            return Pool()
+
+    Pool.stopped = False
+    assert isinstance(_start_pool(Quiet(), 2, ()), Pool) and not Pool.stopped  # no Ctrl-C: the pool runs
+    # and a real pool still starts and works under the held-back handler
+    with _start_pool(mp.get_context("forkserver"), 1, (DatagenConfig().to_json(), True, os.getpid())) as pool:
+        assert pool.apply(os.getpid) != os.getpid()
+    assert signal.getsignal(signal.SIGINT) is before
+
+
 def test_sigterm_and_ctrl_c_stop_cleanly_and_the_run_resumes(tmp_path):
-    """A scheduler's SIGTERM (to the parent) and Ctrl-C (SIGINT to the whole process group) end
-    datagen with exit 143 / 130 and no traceback from the parent or the workers; the same command
-    then completes the shard."""
+    """A scheduler's SIGTERM (to the parent) and Ctrl-C (SIGINT to the whole process group), also
+    while the worker pool starts, end datagen with exit 143 / 130 and no traceback from the parent,
+    the workers or any child; the same command then completes the shard."""
     import os
     import signal
     import subprocess
@@ -281,16 +349,18 @@ def test_sigterm_and_ctrl_c_stop_cleanly_and_the_run_resumes(tmp_path):
     cmd = [sys.executable, "-m", "armor_train.cli", "datagen", "--count", "400", "--seed", "2", "--out",
            str(tmp_path), "--workers", "2", "--no-progress"]
     shard = tmp_path / "shard-00000-of-00001.h5"
-    for code, stop in ((143, lambda p: p.send_signal(signal.SIGTERM)),
-                       (130, lambda p: os.killpg(p.pid, signal.SIGINT))):
+    # first a Ctrl-C as the new shard appears (the pool is starting; later runs find the shard at once)
+    for code, stop, wait in ((130, lambda p: os.killpg(p.pid, signal.SIGINT), 0),
+                             (143, lambda p: p.send_signal(signal.SIGTERM), 2),
+                             (130, lambda p: os.killpg(p.pid, signal.SIGINT), 2)):
         p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
         t0 = time.monotonic()
         while not shard.exists() and p.poll() is None and time.monotonic() - t0 < 120:
-            time.sleep(0.1)  # the shard exists once the run has started (and handles the signals)
-        time.sleep(2)
+            time.sleep(0.05)  # the shard exists once the run has started (and handles the signals)
+        time.sleep(wait)
         stop(p)
         out, err = p.communicate(timeout=60)
-        if p.returncode == 0:  # finished before the signal on a fast machine: nothing to interrupt
+        if p.returncode == 0 and wait:  # finished before the signal on a fast machine: nothing to interrupt
             pytest.skip("the run finished before the signal")
         assert p.returncode == code, err
         assert "Traceback" not in err

@@ -24,6 +24,11 @@ def register(sub) -> None:
     p.add_argument("--admission-rows", type=int, default=2000,
                    help="avoidance rows (evenly spaced) whose expert and straight line the runtime's perception and "
                         "ranker check from the stored images (default 2000; 0: skip)")
+    p.add_argument("--ambiguity-rows", type=int, default=0,
+                   help="avoidance observations (evenly spaced) for the bounds on what looking could win: the best "
+                        "single z = 0 chunk for an observation's experts, and a library of detours ranked by the "
+                        "runtime's clearance on the stored images (training/armor_train/ambiguity.py; default 0: "
+                        "skip; 300 take about a minute)")
     p.set_defaults(func=main)
 
 
@@ -39,8 +44,10 @@ def main(args) -> int:
         raise InputError(f"--samples must be 1-12, got {args.samples}")
     if args.admission_rows < 0:
         raise InputError(f"--admission-rows must be >= 0, got {args.admission_rows}")
+    if args.ambiguity_rows < 0:
+        raise InputError(f"--ambiguity-rows must be >= 0, got {args.ambiguity_rows}")
     data = [Path(d) for d in args.data]
-    st = dataset_stats(data, admission_rows=args.admission_rows)
+    st = dataset_stats(data, admission_rows=args.admission_rows, ambiguity_rows=args.ambiguity_rows)
     print(format_stats(st))
     if args.json:
         try:

@@ -57,6 +57,24 @@ CLEARANCE_MIN_M = rule.MARGIN_M + NOISE_ALLOWANCE_M
 TIGHT_M = 0.03
 
 
+def detour_profile(chunk: int) -> np.ndarray:
+    """``16 s^2 (1 - s)^2`` at the chunk's ``chunk + 1`` poses ``(chunk + 1, 1)``: a planned detour's shape,
+    1 at mid-chunk, with zero offset and speed at both ends (the start pose and the goal stay put)."""
+    s = np.linspace(0.0, 1.0, chunk + 1)[:, None]
+    return 16 * s**2 * (1 - s) ** 2
+
+
+def detour_offset(arms, size: tuple[float, float], rng, n_joints: int = 14) -> np.ndarray:
+    """A detour's mid-chunk offset ``(n_joints,)`` rad: for each arm in ``arms`` (0 left, 1 right), a random
+    direction over its first four joints (shoulder and elbow: the ones that move the arm's bulk) with a
+    size drawn from ``size``."""
+    delta = np.zeros(n_joints)
+    for arm in arms:
+        u = rng.standard_normal(4)
+        delta[7 * arm: 7 * arm + 4] = u / np.linalg.norm(u) * rng.uniform(*size)
+    return delta
+
+
 @dataclass(frozen=True)
 class ExpertConfig:
     chunk: int = 15
@@ -242,17 +260,13 @@ class Expert:
     def _detours(self, path: np.ndarray, rng) -> list[np.ndarray]:
         """Planned detours: the motion plus ``16 s^2 (1 - s)^2 * delta`` (zero offset and speed at both ends)."""
         cfg = self.cfg
-        s = np.linspace(0.0, 1.0, cfg.chunk + 1)[:, None]
-        bump = 16 * s**2 * (1 - s) ** 2
+        bump = detour_profile(cfg.chunk)
         hands = self.sim.robot.hand_positions(path[[0, -1]])
         travel = np.linalg.norm(hands[1] - hands[0], axis=-1)
         out = []
         for _ in range(cfg.detour_candidates):
             arms = [int(np.argmax(travel))] if rng.random() < 0.7 else [0, 1]
-            delta = np.zeros(path.shape[-1])
-            for arm in arms:
-                u = rng.standard_normal(4)
-                delta[7 * arm: 7 * arm + 4] = u / np.linalg.norm(u) * rng.uniform(*cfg.detour)
+            delta = detour_offset(arms, cfg.detour, rng, path.shape[-1])
             for sign in (1.0, -1.0):
                 cand = path + sign * bump * delta
                 if self._feasible(cand):
