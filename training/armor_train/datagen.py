@@ -63,7 +63,11 @@ class DatagenConfig:
             raise InputError("amass_share must be in [0, 1] and needs --amass files")
 
     def to_json(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
+        d = asdict(self)
+        for k, default in ExpertConfig.LATER_FIELDS.items():  # written only when set (v5 files unchanged)
+            if d["expert"][k] == default:
+                del d["expert"][k]
+        return json.dumps(d, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> DatagenConfig:

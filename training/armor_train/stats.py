@@ -111,8 +111,10 @@ def dataset_stats(data, robot=None, admission_rows: int = ADMISSION_ROWS, ambigu
     first = cols["mode"] == 0 if v4 else np.ones(len(strategy), bool)  # one row per scene
     speed = speed_ratio(cols["qpos"], cols["actions"], float(attrs["rate_hz"]), robot.velocity_limit)
     bend = hand_bend(robot, cols["qpos"], cols["actions"])
+    expert = json.loads(attrs["config"]).get("expert", {}) if "config" in attrs else {}
     out = {"rows": int(len(strategy)), "scenes": int(first.sum()),
-           "generator_version": str(attrs.get("generator_version", "?")), "per_strategy": {}}
+           "generator_version": str(attrs.get("generator_version", "?")),
+           "avoidance_path": expert.get("avoidance_path", "motion"), "per_strategy": {}}
     for code, name in enumerate(STRATEGIES):
         rows = strategy == code
         scenes = rows & first
@@ -150,7 +152,9 @@ def dataset_stats(data, robot=None, admission_rows: int = ADMISSION_ROWS, ambigu
 
 def format_stats(st: dict) -> str:
     """The report as text (what the command prints)."""
-    lines = [f"{st['rows']} rows, {st['scenes']} scenes, generator v{st['generator_version']}"]
+    lines = [f"{st['rows']} rows, {st['scenes']} scenes, generator v{st['generator_version']}"
+             + (", avoidance experts bend the straight line (--avoidance-path line)"
+                if st.get("avoidance_path") == "line" else "")]
     for name, s in st["per_strategy"].items():
         lines.append(f"{name}: {s['scenes']} scenes, {s['rows']} rows")
         hist = ", ".join(f"{k}: {v}" for k, v in s["obstacles_per_scene"].items() if v)

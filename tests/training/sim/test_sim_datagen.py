@@ -368,3 +368,37 @@ def test_sigterm_and_ctrl_c_stop_cleanly_and_the_run_resumes(tmp_path):
     with DatasetReader(tmp_path) as r:
         assert len(np.unique(r.column("seed"))) == 400
         np.testing.assert_array_equal(np.unique(r.column("index")), np.arange(400))
+
+
+def test_line_experts_leave_the_straight_line_only_by_a_detour_round_the_blocker(tmp_path):
+    """``--avoidance-path line``: an avoidance expert is the straight joint-space line plus one smooth
+    detour (shoulder and elbow joints, zero at both ends), so the scene alone sets how it leaves the
+    line; the default run's stored config is v5's, byte for byte."""
+    from armor_train.sim.experts import ExpertConfig, detour_profile
+
+    with pytest.raises(ValueError, match="avoidance_path"):
+        ExpertConfig(avoidance_path="spline")
+    default = DatagenConfig()
+    assert "avoidance_path" not in default.to_json()  # older shards still resume
+    line = DatagenConfig(mix=(1.0, 0.0, 0.0), expert=ExpertConfig(avoidance_path="line"))
+    assert DatagenConfig.from_json(line.to_json()) == line and DatagenConfig.from_json(default.to_json()) == default
+    factory = SampleFactory(line)
+    bump = detour_profile(line.expert.chunk)[1:, 0]
+    seen = 0
+    for seed in range(6):
+        for row in factory.samples(seed):
+            if row["strategy"] != AVOIDANCE or row["fallback"]:
+                continue
+            k = line.expert.chunk
+            q0, goal = row["qpos"].astype(float), row["goal"].astype(float)
+            dev = row["actions"].astype(float) - (q0 + np.arange(1, k + 1)[:, None] / k * (goal - q0))
+            delta = dev[k // 2 - 1] / bump[k // 2 - 1]
+            np.testing.assert_allclose(dev, bump[:, None] * delta[None], atol=2e-5)  # one detour, nothing else
+            assert np.abs(delta[[4, 5, 6, 11, 12, 13]]).max() < 2e-5  # the wrists stay on the line
+            seen += 1
+    assert seen >= 3
+    from armor_train.stats import dataset_stats, format_stats
+
+    run(tmp_path, 8, 3, line, workers=1, progress=False)  # the file says which experts it holds
+    st = dataset_stats(tmp_path, admission_rows=0)
+    assert st["avoidance_path"] == "line" and "--avoidance-path line" in format_stats(st).splitlines()[0]

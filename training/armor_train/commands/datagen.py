@@ -49,6 +49,10 @@ def register(sub) -> None:
     p.add_argument("--amass", nargs="*", default=(), help="AMASS .npz files or folders for human motions")
     p.add_argument("--amass-share", type=float, default=None,
                    help="share of samples from AMASS (default 0.5 with --amass, else 0)")
+    p.add_argument("--avoidance-path", choices=("motion", "line"), default="motion",
+                   help="what an avoidance expert bends round the blocker: the human motion's window (default, "
+                        "the paper's experts) or the straight joint-space line between its ends, so that only "
+                        "the scene sets how the expert leaves the line (docs/policy.md, gate A)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 
@@ -65,9 +69,10 @@ def main(args) -> int:
     if args.count is None or args.out is None:
         raise InputError("datagen needs --count and --out (or --add-exo DATA)")
     share = args.amass_share if args.amass_share is not None else (0.5 if args.amass else 0.0)
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"--workers must be positive, got {args.workers}")
-    config = DatagenConfig(mix=args.mix, exo=args.exo, amass=tuple(args.amass), amass_share=share)
+    from ..sim.experts import ExpertConfig
+
+    config = DatagenConfig(mix=args.mix, exo=args.exo, amass=tuple(args.amass), amass_share=share,
+                           expert=ExpertConfig(avoidance_path=args.avoidance_path))
     path = run(args.out, args.count, args.seed, config, args.shard, args.workers, progress=not args.no_progress)
     print(path)
     return 0

@@ -98,8 +98,19 @@ class ExpertConfig:
     blocker_radius: tuple[float, float] = (0.02, 0.12)
     context_share: float = 0.5  # scenes with a table top, shelf, cabinet wall or post
     speed_limit: float = 1.0  # expert chunks stay within this fraction of the URDF velocity limits
+    #: What an avoidance expert bends: "motion", the human motion's own window (the paper's experts, whose
+    #: path between start and goal no observation carries), or "line", the straight joint-space line
+    #: between the window's ends (the free-motion expert's path), so that only the scene, through the
+    #: detour that clears its blocker, sets how the expert leaves the line.
+    avoidance_path: str = "motion"
+
+    #: Fields added after generator v5 that a run's stored config holds only when they differ from their
+    #: default: a default run's file stays byte-identical to v5's, and older shards still resume.
+    LATER_FIELDS = {"avoidance_path": "motion"}
 
     def __post_init__(self):
+        if self.avoidance_path not in ("motion", "line"):
+            raise ValueError(f"avoidance_path must be 'motion' or 'line', got {self.avoidance_path!r}")
         if not 0 < self.clearance_min < self.clearance_max:
             raise ValueError("need 0 < clearance_min < clearance_max")
         if self.chunk < 1 or self.substeps < 1 or self.max_obstacles < 1:
@@ -218,6 +229,10 @@ class Expert:
         q0, goal = path[0], path[-1]
         s = np.linspace(0.0, 1.0, cfg.chunk + 1)[:, None]
         straight = q0 + s * (goal - q0)
+        if cfg.avoidance_path == "line":
+            if not self._feasible(straight):
+                return None
+            path = straight
         blocker, modes = None, [path]
         if rng.random() < cfg.blocked_share:
             multi = rng.random() < cfg.multimodal_share
