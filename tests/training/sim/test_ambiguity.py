@@ -8,6 +8,7 @@ from armor_runtime.robot.model import RobotModel
 from armor_train.ambiguity import ambiguity, detour_library, format_ambiguity, observation_groups
 from armor_train.dataview import straight_line
 from armor_train.sim.experts import ExpertConfig, detour_profile
+from armor_train.sim.scene import Obstacle, Scene
 from armor_train.strategies import AVOIDANCE, FREE
 
 
@@ -26,11 +27,15 @@ def robot():
     return RobotModel.load()
 
 
-def rows_from(experts, q, goal, valid=False):
+EMPTY = Scene()
+
+
+def rows_from(experts, q, goal, valid=False, scene=EMPTY):
     """One observation (start ``q``, ``goal``) with the given expert chunks as its modes, blind images."""
     n = len(experts)
     return Rows(qpos=np.repeat(q[None], n, 0), goal=np.repeat(goal[None], n, 0), actions=np.stack(experts),
-                tof_depth=np.full((n, 40, 8, 8), 1.0, np.float32), tof_valid=np.full((n, 40, 8, 8), valid))
+                tof_depth=np.full((n, 40, 8, 8), 1.0, np.float32), tof_valid=np.full((n, 40, 8, 8), valid),
+                scene=np.array([scene.to_json()] * n))
 
 
 def test_the_library_is_the_generators_detour_family():
@@ -91,3 +96,34 @@ def test_only_avoidance_rows_count_and_the_bounds_order(robot):
     assert a["rows"] == 1 and a["l1_mode_median"] == 0.0  # one expert: the z = 0 chunk can be it
     assert a["l1_best"] <= a["l1_best_clear"] <= a["l1_smallest_clear"] + 1e-12
     assert a["l1_best"] <= a["l1_straight"] and 0 <= a["library_clear_share"] <= 1
+
+
+def test_the_true_scene_check_refuses_the_blocked_line_and_passes_a_detour_round_it(robot):
+    from armor_train.ambiguity import true_clear
+
+    q = np.zeros(14)
+    q[[1, 8]] = 0.3, -0.3
+    goal = q.copy()
+    goal[[0, 3]] += 1.0, -0.8  # the left hand travels 30 cm
+    k = ExpertConfig().chunk
+    line = straight_line(q, goal, k)
+    from armor_runtime.robot import clearance as rule
+
+    def ball(c):
+        return Obstacle("sphere", tuple(float(v) for v in c), (1.0, 0.0, 0.0, 0.0), (0.02,))
+
+    # a small ball on a sphere of the arm at mid-reach, the one farthest from the start and goal poses
+    ends = np.stack([q, goal])
+    at = max(robot.sphere_centers(line[k // 2]),
+             key=lambda c: rule.sphere_gaps(robot, ends, [ball(c).signed_distance]).min())
+    scene = Scene((ball(at),))
+    lib = detour_library(48, ExpertConfig().detour)
+    cands = np.concatenate([line[None], line[None] + detour_profile(k)[1:][None] * lib[:, None, :]])
+    clear = true_clear(robot, q, cands, scene.to_json())
+    assert not clear[0] and clear[1:].any() and not clear[1:].all()
+    assert true_clear(robot, q, cands, Scene().to_json()).all()  # nothing there: everything passes
+    expert = cands[1 + np.flatnonzero(clear[1:])[0]]
+    a = ambiguity(rows_from([expert], q, goal, scene=scene), np.array([AVOIDANCE]), np.array([1]), robot, library=48)
+    assert a["straight_clear_true"] == 0.0 and a["l1_best_clear_true"] == pytest.approx(0.0, abs=1e-12)
+    assert a["library_clear_share_true"] == pytest.approx(clear[1:].mean())
+    assert "on the true obstacles" in "\n".join(format_ambiguity(a))
