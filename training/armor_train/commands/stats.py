@@ -28,7 +28,7 @@ def register(sub) -> None:
                    help="avoidance observations (evenly spaced) for the bounds on what looking could win: the best "
                         "single z = 0 chunk for an observation's experts, and a library of detours ranked by the "
                         "runtime's clearance on the stored images (training/armor_train/ambiguity.py; default 0: "
-                        "skip; 300 take about a minute)")
+                        "skip; 300 take 5-10 minutes on two cores)")
     p.set_defaults(func=main)
 
 
