@@ -31,18 +31,11 @@ import numpy as np
 
 from .admission import Admitter, rig_constellation
 from .dataview import straight_line
-from .sim.experts import ExpertConfig, detour_offset, detour_profile
+from .sim.experts import ExpertConfig, detour_library, detour_profile
 from .strategies import AVOIDANCE
 
 AMBIGUITY_ROWS = 300  # avoidance observations measured by default (evenly spaced)
 LIBRARY = 192  # detours in the library (a third per arm choice)
-
-
-def detour_library(n: int, size: tuple[float, float], seed: int = 0, n_joints: int = 14) -> np.ndarray:
-    """``(n, n_joints)`` mid-chunk offsets: a third on the left arm, a third on the right, a third on both."""
-    rng = np.random.default_rng(seed)
-    choices = ([0], [1], [0, 1])
-    return np.stack([detour_offset(choices[i % 3], size, rng, n_joints) for i in range(n)])
 
 
 def observation_groups(seed: np.ndarray, rows: np.ndarray) -> list[np.ndarray]:

@@ -114,7 +114,8 @@ def dataset_stats(data, robot=None, admission_rows: int = ADMISSION_ROWS, ambigu
     expert = json.loads(attrs["config"]).get("expert", {}) if "config" in attrs else {}
     out = {"rows": int(len(strategy)), "scenes": int(first.sum()),
            "generator_version": str(attrs.get("generator_version", "?")),
-           "avoidance_path": expert.get("avoidance_path", "motion"), "per_strategy": {}}
+           "avoidance_path": expert.get("avoidance_path", "motion"),
+           "avoidance_choice": expert.get("avoidance_choice", "random"), "per_strategy": {}}
     for code, name in enumerate(STRATEGIES):
         rows = strategy == code
         scenes = rows & first
@@ -154,7 +155,9 @@ def format_stats(st: dict) -> str:
     """The report as text (what the command prints)."""
     lines = [f"{st['rows']} rows, {st['scenes']} scenes, generator v{st['generator_version']}"
              + (", avoidance experts bend the straight line (--avoidance-path line)"
-                if st.get("avoidance_path") == "line" else "")]
+                if st.get("avoidance_path") == "line" else "")
+             + (", each takes the least clear detour (--avoidance-choice least)"
+                if st.get("avoidance_choice") == "least" else "")]
     for name, s in st["per_strategy"].items():
         lines.append(f"{name}: {s['scenes']} scenes, {s['rows']} rows")
         hist = ", ".join(f"{k}: {v}" for k, v in s["obstacles_per_scene"].items() if v)

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from armor_runtime.robot.model import RobotModel
-from armor_train.ambiguity import ambiguity, detour_library, format_ambiguity, observation_groups
+from armor_train.ambiguity import ambiguity, format_ambiguity, observation_groups
 from armor_train.dataview import straight_line
-from armor_train.sim.experts import ExpertConfig, detour_profile
+from armor_train.sim.experts import ExpertConfig, detour_library, detour_profile
 from armor_train.sim.scene import Obstacle, Scene
 from armor_train.strategies import AVOIDANCE, FREE
 

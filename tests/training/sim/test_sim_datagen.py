@@ -402,3 +402,40 @@ def test_line_experts_leave_the_straight_line_only_by_a_detour_round_the_blocker
     run(tmp_path, 8, 3, line, workers=1, progress=False)  # the file says which experts it holds
     st = dataset_stats(tmp_path, admission_rows=0)
     assert st["avoidance_path"] == "line" and "--avoidance-path line" in format_stats(st).splitlines()[0]
+
+
+def test_least_choice_experts_take_the_smallest_detour_that_clears_the_finished_scene():
+    """``--avoidance-choice least``: one expert per scene, the path itself or the first detour of the
+    fixed library, by size, that the rule passes on the stored scene and that is feasible; every
+    smaller one is blocked or infeasible. A function of the start, the goal and the scene."""
+    from armor_runtime.robot import clearance as rule
+    from armor_train.sim.experts import ExpertConfig, detour_library, detour_profile, swept_gaps
+
+    with pytest.raises(ValueError, match="avoidance_choice"):
+        ExpertConfig(avoidance_choice="nearest")
+    cfg = ExpertConfig(avoidance_path="line", avoidance_choice="least", least_library=24)
+    config = DatagenConfig(mix=(1.0, 0.0, 0.0), expert=cfg)
+    assert DatagenConfig.from_json(config.to_json()) == config
+    factory = SampleFactory(config)
+    lib = detour_library(24, cfg.detour)
+    order = [np.zeros(14), *lib[np.argsort(np.abs(lib).sum(1), kind="stable")]]
+    bump = detour_profile(cfg.chunk)
+    seen = 0
+    for seed in range(8):
+        rows = factory.samples(seed)
+        row = rows[0]
+        if row["strategy"] != AVOIDANCE or row["fallback"]:
+            continue
+        assert len(rows) == 1 and row["n_modes"] == 1
+        q0, goal = row["qpos"].astype(float), row["goal"].astype(float)
+        line = q0 + np.linspace(0, 1, cfg.chunk + 1)[:, None] * (goal - q0)
+        obstacles = Scene.from_json(row["scene"]).obstacles
+        path = np.concatenate([q0[None], row["actions"].astype(float)])
+        hit = [k for k, d in enumerate(order) if np.abs(line + bump * d - path).max() < 1e-4]
+        assert hit, "the expert is the line or one of the library's detours"
+        for d in order[:hit[0]]:  # every smaller one: blocked by the scene, or not feasible
+            cand = line + bump * d
+            assert not rule.is_clear(swept_gaps(factory.sim.robot, obstacles, cand, cfg.substeps).min(),
+                                     cfg.clearance_min) or not factory.expert._feasible(cand)
+        seen += 1
+    assert seen >= 3

@@ -53,6 +53,10 @@ def register(sub) -> None:
                    help="what an avoidance expert bends round the blocker: the human motion's window (default, "
                         "the paper's experts) or the straight joint-space line between its ends, so that only "
                         "the scene sets how the expert leaves the line (docs/policy.md, gate A)")
+    p.add_argument("--avoidance-choice", choices=("random", "least"), default="random",
+                   help="which clear path an avoidance expert takes: the random candidate the blocker was placed "
+                        "for (default), or the clear detour of a fixed library that moves least once the scene is "
+                        "built, an expert that is a function of the scene (docs/policy.md, gate A)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 
@@ -72,7 +76,8 @@ def main(args) -> int:
     from ..sim.experts import ExpertConfig
 
     config = DatagenConfig(mix=args.mix, exo=args.exo, amass=tuple(args.amass), amass_share=share,
-                           expert=ExpertConfig(avoidance_path=args.avoidance_path))
+                           expert=ExpertConfig(avoidance_path=args.avoidance_path,
+                                               avoidance_choice=args.avoidance_choice))
     path = run(args.out, args.count, args.seed, config, args.shard, args.workers, progress=not args.no_progress)
     print(path)
     return 0

@@ -64,6 +64,15 @@ def detour_profile(chunk: int) -> np.ndarray:
     return 16 * s**2 * (1 - s) ** 2
 
 
+def detour_library(n: int, size: tuple[float, float], seed: int = 0, n_joints: int = 14) -> np.ndarray:
+    """``(n, n_joints)`` fixed mid-chunk offsets of :func:`detour_offset` (a third on the left arm, a third
+    on the right, a third on both), the same for every scene: the set ``avoidance_choice="least"``
+    picks from and ``armor-train stats --ambiguity-rows`` checks."""
+    rng = np.random.default_rng(seed)
+    choices = ([0], [1], [0, 1])
+    return np.stack([detour_offset(choices[i % 3], size, rng, n_joints) for i in range(n)])
+
+
 def detour_offset(arms, size: tuple[float, float], rng, n_joints: int = 14) -> np.ndarray:
     """A detour's mid-chunk offset ``(n_joints,)`` rad: for each arm in ``arms`` (0 left, 1 right), a random
     direction over its first four joints (shoulder and elbow: the ones that move the arm's bulk) with a
@@ -103,14 +112,24 @@ class ExpertConfig:
     #: between the window's ends (the free-motion expert's path), so that only the scene, through the
     #: detour that clears its blocker, sets how the expert leaves the line.
     avoidance_path: str = "motion"
+    #: Which clear path an avoidance expert takes: "random", whichever of the random candidates the
+    #: blocker was placed to let through (the default), or "least", once the scene is built, the clear
+    #: and feasible detour of :func:`detour_library` (``least_library`` of them) that moves least, the
+    #: path itself first: an expert that is a function of the start, the goal and the scene.
+    avoidance_choice: str = "random"
+    least_library: int = 96
 
     #: Fields added after generator v5 that a run's stored config holds only when they differ from their
     #: default: a default run's file stays byte-identical to v5's, and older shards still resume.
-    LATER_FIELDS = {"avoidance_path": "motion"}
+    LATER_FIELDS = {"avoidance_path": "motion", "avoidance_choice": "random", "least_library": 96}
 
     def __post_init__(self):
         if self.avoidance_path not in ("motion", "line"):
             raise ValueError(f"avoidance_path must be 'motion' or 'line', got {self.avoidance_path!r}")
+        if self.avoidance_choice not in ("random", "least"):
+            raise ValueError(f"avoidance_choice must be 'random' or 'least', got {self.avoidance_choice!r}")
+        if not isinstance(self.least_library, int) or self.least_library < 1:
+            raise ValueError(f"least_library must be a positive integer, got {self.least_library!r}")
         if not 0 < self.clearance_min < self.clearance_max:
             raise ValueError("need 0 < clearance_min < clearance_max")
         if self.chunk < 1 or self.substeps < 1 or self.max_obstacles < 1:
@@ -254,6 +273,11 @@ class Expert:
             return None
         scene = Scene(tuple(o for o, k in zip(obstacles, keep) if k))
         clear = d[:, keep].min(1)
+        if cfg.avoidance_choice == "least":  # the least detour that clears the finished scene, one mode
+            least = self._least_detour(path, scene)
+            if least is None:
+                return None
+            modes, clear = [least], np.array([float(swept_gaps(robot, scene.obstacles, least, cfg.substeps).min())])
         straight_cl = float(swept_gaps(robot, scene.obstacles, straight, cfg.substeps).min())
         if blocker is not None and straight_cl >= 0:  # the blocker must still block the straight line
             return None
@@ -287,6 +311,19 @@ class Expert:
                 if self._feasible(cand):
                     out.append(cand)
         return out
+
+    def _least_detour(self, path: np.ndarray, scene: Scene) -> np.ndarray | None:
+        """The path itself or, in order of size (summed offset), the first detour of the fixed library
+        that the rule passes on ``scene`` and that is feasible; None if none is."""
+        cfg = self.cfg
+        lib = detour_library(cfg.least_library, cfg.detour, n_joints=path.shape[-1])
+        bump = detour_profile(cfg.chunk)
+        for delta in [np.zeros(path.shape[-1]), *lib[np.argsort(np.abs(lib).sum(1), kind="stable")]]:
+            cand = path + bump * delta
+            gap = swept_gaps(self.sim.robot, scene.obstacles, cand, cfg.substeps).min() if scene.obstacles else np.inf
+            if rule.is_clear(gap, cfg.clearance_min) and self._feasible(cand):
+                return cand
+        return None
 
     def _gaps(self, points: np.ndarray, path: np.ndarray) -> np.ndarray:
         """Sphere-model gap from each point ``(P, 3)`` to the robot swept along ``path``: ``(P,)`` metres."""
