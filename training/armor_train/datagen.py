@@ -457,29 +457,36 @@ def _start_pool(ctx, workers: int, initargs: tuple):
     """A worker pool whose workers never see Ctrl-C, not even while they start, and a Ctrl-C during
     its start that is not lost.
 
-    The workers must inherit an ignored SIGINT: a worker interrupted while importing numpy printed
-    a fork-server traceback (the parent stops the pool itself). An ignored signal survives ``exec``,
-    so the fork server is started while the parent ignores SIGINT, and every worker it forks
-    inherits that. The workers' own start takes seconds on a busy machine; a Ctrl-C then used to be
-    ignored by the parent too, and the run went on to its end. Now the parent only notes it while
-    the pool comes up (not interrupting its hand-shake with the fork server), then stops the new pool
-    and raises it. Under ``spawn`` (Windows) each worker is its own ``exec``: the parent ignores
-    SIGINT for the whole start, as before."""
+    A worker interrupted while importing numpy printed a fork-server traceback, so the workers must
+    start deaf to SIGINT (the parent stops the pool itself). A thread's signal mask survives ``fork``
+    and ``exec``: the fork server is started while this thread blocks SIGINT, so it, and each worker
+    it forks, starts with SIGINT blocked (``_init_worker`` then ignores it). The resource tracker is
+    started first, because its own start unblocks SIGINT in the calling thread. The parent never
+    ignores SIGINT: while the pool comes up (the workers' start, seconds on a busy machine) it only
+    notes a Ctrl-C, not interrupting its hand-shake with the fork server, then stops the new pool
+    and raises it. Ignoring SIGINT then, as before, dropped such a Ctrl-C, and the run went on to
+    its end. Under ``spawn`` (Windows), where each worker is its own ``exec`` and there are no
+    signal masks, the parent ignores SIGINT for the whole start."""
     if not _main_thread():
         return ctx.Pool(workers, initializer=_init_worker, initargs=initargs)
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        if ctx.get_start_method() == "spawn":
+    if ctx.get_start_method() == "spawn" or not hasattr(signal, "pthread_sigmask"):
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
             return ctx.Pool(workers, initializer=_init_worker, initargs=initargs)
-        if ctx.get_start_method() == "forkserver":
-            from multiprocessing import forkserver
-
-            forkserver.ensure_running()  # exec'd now: it, and each worker it forks, ignores Ctrl-C
-    finally:
-        signal.signal(signal.SIGINT, old)
+        finally:
+            signal.signal(signal.SIGINT, old)
     held: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    old = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
     try:
+        if ctx.get_start_method() == "forkserver":
+            from multiprocessing import forkserver, resource_tracker
+
+            resource_tracker.ensure_running()
+            mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            try:
+                forkserver.ensure_running()  # forked from this thread: it and its forks start with SIGINT blocked
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a Ctrl-C held back meanwhile is noted now
         pool = ctx.Pool(workers, initializer=_init_worker, initargs=initargs)
     finally:
         signal.signal(signal.SIGINT, old)

@@ -289,8 +289,9 @@ def test_importing_the_simulator_starts_no_gl_library_probe():
 
 def test_a_ctrl_c_while_the_pool_starts_is_held_back_not_lost():
     """The workers' start takes seconds on a busy machine; a Ctrl-C then used to be ignored, and the
-    run went on to its end. It is now raised once the pool is up, and the pool is stopped; the fork
-    server, whose forks are the workers, still ignores Ctrl-C."""
+    run went on to its end. It is now raised once the pool is up, and the pool is stopped; also one
+    that comes while the fork server is forked, with SIGINT blocked so that it and its forks, the
+    workers, start deaf to it."""
     import multiprocessing as mp
     import os
     import signal
@@ -319,10 +320,31 @@ def test_a_ctrl_c_while_the_pool_starts_is_held_back_not_lost():
     with pytest.raises(KeyboardInterrupt):
         _start_pool(Ctx(), 2, ())
     assert Pool.stopped and signal.getsignal(signal.SIGINT) is before
-    server = forkserver._forkserver._forkserver_pid
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())  # unblocked again
+    server = forkserver._forkserver._forkserver_pid  # only _start_pool starts one in this code base
     status = Path(f"/proc/{server}/status").read_text().splitlines()
-    ignored = int(next(line for line in status if line.startswith("SigIgn:")).split()[1], 16)
-    assert ignored & (1 << (signal.SIGINT - 1))  # the fork server (so each worker) ignores Ctrl-C
+    blocked = int(next(line for line in status if line.startswith("SigBlk:")).split()[1], 16)
+    assert blocked & (1 << (signal.SIGINT - 1))  # the fork server, so each worker from birth, blocks Ctrl-C
+
+    class Starting(Ctx):  # a Ctrl-C while the fork server is forked (SIGINT blocked there) is held back too
+        def get_start_method(self):
+            real = forkserver.ensure_running
+
+            def ensure_running():
+                os.kill(os.getpid(), signal.SIGINT)
+                real()
+
+            forkserver.ensure_running = ensure_running
+            return "forkserver"
+
+        def Pool(self, *args, **kwargs):  # noqa: N802
+            forkserver.ensure_running = forkserver._forkserver.ensure_running
+            return Pool()
+
+    Pool.stopped = False
+    with pytest.raises(KeyboardInterrupt):
+        _start_pool(Starting(), 2, ())
+    assert Pool.stopped and signal.getsignal(signal.SIGINT) is before
 
     class Quiet(Ctx):
         def Pool(self, *args, **kwargs):  # noqa: N802
