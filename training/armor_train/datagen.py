@@ -24,7 +24,7 @@ import select
 import signal
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -64,8 +64,9 @@ class DatagenConfig:
 
     def to_json(self) -> str:
         d = asdict(self)
-        for k, default in ExpertConfig.LATER_FIELDS.items():  # written only when set (v5 files unchanged)
-            if d["expert"][k] == default:
+        defaults = {f.name: f.default for f in fields(ExpertConfig)}
+        for k in ExpertConfig.LATER_FIELDS:  # written only when set (v5 files unchanged)
+            if d["expert"][k] == defaults[k]:
                 del d["expert"][k]
         return json.dumps(d, sort_keys=True)
 

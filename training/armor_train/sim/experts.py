@@ -121,7 +121,7 @@ class ExpertConfig:
 
     #: Fields added after generator v5 that a run's stored config holds only when they differ from their
     #: default: a default run's file stays byte-identical to v5's, and older shards still resume.
-    LATER_FIELDS = {"avoidance_path": "motion", "avoidance_choice": "random", "least_library": 96}
+    LATER_FIELDS = ("avoidance_path", "avoidance_choice", "least_library")
 
     def __post_init__(self):
         if self.avoidance_path not in ("motion", "line"):
