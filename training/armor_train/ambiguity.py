@@ -64,15 +64,14 @@ def true_clear(robot, q: np.ndarray, cands: np.ndarray, scene_json: str) -> np.n
     every expert meets): the scene as the data know it, not as a sensor sees it."""
     from armor_runtime.robot import clearance as rule
 
-    from .sim.experts import CLEARANCE_MIN_M
+    from .sim.experts import CLEARANCE_MIN_M, swept_gaps
     from .sim.scene import Scene
 
     obstacles = Scene.from_json(scene_json).obstacles
     if not obstacles:
         return np.ones(len(cands), bool)
-    poses = np.stack([rule.densify(np.concatenate([q[None], c]), rule.SUBSTEPS) for c in cands])  # (L, T, J)
-    gaps = rule.sphere_gaps(robot, poses.reshape(-1, poses.shape[-1]), [o.signed_distance for o in obstacles])
-    return rule.is_clear(gaps.reshape(len(cands), -1).min(1), CLEARANCE_MIN_M)
+    paths = np.concatenate([np.broadcast_to(q, (len(cands), 1, q.shape[-1])), cands], axis=1)  # start pose first
+    return rule.is_clear(swept_gaps(robot, obstacles, paths, rule.SUBSTEPS).min((1, 2)), CLEARANCE_MIN_M)
 
 
 def ambiguity(ds, strategy: np.ndarray, seed: np.ndarray, robot, observations: int = AMBIGUITY_ROWS,

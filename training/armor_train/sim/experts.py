@@ -155,7 +155,13 @@ densify = rule.densify  # the clearance rule's interpolation between control pos
 
 def swept_gaps(robot, obstacles, q_path: np.ndarray, substeps: int) -> np.ndarray:
     """The clearance rule's distance of each obstacle to the sphere model swept along ``q_path (T, 14)``
-    (start pose first, densified): ``(T', O)`` per densified pose and obstacle, metres."""
+    (start pose first, densified): ``(T', O)`` per densified pose and obstacle, metres. A batch of paths
+    ``(L, T, 14)`` gives ``(L, T', O)`` in one forward-kinematics pass."""
+    q_path = np.asarray(q_path, float)
+    if q_path.ndim == 3:
+        poses = np.stack([densify(p, substeps) for p in q_path])
+        gaps = rule.sphere_gaps(robot, poses.reshape(-1, poses.shape[-1]), [o.signed_distance for o in obstacles])
+        return gaps.reshape(len(q_path), poses.shape[1], -1)
     return rule.sphere_gaps(robot, densify(q_path, substeps), [o.signed_distance for o in obstacles])
 
 
