@@ -287,7 +287,7 @@ def test_importing_the_simulator_starts_no_gl_library_probe():
     assert got.stdout.strip() == "egl"
 
 
-def test_a_ctrl_c_while_the_pool_starts_is_held_back_not_lost():
+def test_a_ctrl_c_while_the_pool_starts_is_held_back_not_lost(monkeypatch):
     """The workers' start takes seconds on a busy machine; a Ctrl-C then used to be ignored, and the
     run went on to its end. It is now raised once the pool is up, and the pool is stopped; also one
     that comes while the fork server is forked, with SIGINT blocked so that it and its forks, the
@@ -327,23 +327,18 @@ def test_a_ctrl_c_while_the_pool_starts_is_held_back_not_lost():
     assert blocked & (1 << (signal.SIGINT - 1))  # the fork server, so each worker from birth, blocks Ctrl-C
 
     class Starting(Ctx):  # a Ctrl-C while the fork server is forked (SIGINT blocked there) is held back too
-        def get_start_method(self):
-            real = forkserver.ensure_running
-
-            def ensure_running():
-                os.kill(os.getpid(), signal.SIGINT)
-                real()
-
-            forkserver.ensure_running = ensure_running
-            return "forkserver"
-
         def Pool(self, *args, **kwargs):  # noqa: N802
-            forkserver.ensure_running = forkserver._forkserver.ensure_running
             return Pool()
 
+    def ensure_running():
+        os.kill(os.getpid(), signal.SIGINT)
+        forkserver._forkserver.ensure_running()
+
     Pool.stopped = False
-    with pytest.raises(KeyboardInterrupt):
-        _start_pool(Starting(), 2, ())
+    with monkeypatch.context() as m:  # undone even if the test fails here
+        m.setattr(forkserver, "ensure_running", ensure_running)
+        with pytest.raises(KeyboardInterrupt):
+            _start_pool(Starting(), 2, ())
     assert Pool.stopped and signal.getsignal(signal.SIGINT) is before
 
     class Quiet(Ctx):
