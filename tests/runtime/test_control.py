@@ -167,3 +167,36 @@ def test_virtual_servo_follows_a_command(runtime, robot, tof40):
     np.testing.assert_allclose(virtual_joint_state(cmd, 1.0, q0, 1.0), q0)
     np.testing.assert_allclose(virtual_joint_state(cmd, 1.0, q0, 1.0 + 2 * cmd.dt), cmd.positions[1])
     np.testing.assert_allclose(virtual_joint_state(cmd, 1.0, q0, 99.0), cmd.positions[-1])
+
+
+@pytest.mark.parametrize("seen", [False, True])
+def test_a_policy_that_returns_nan_never_moves_the_robot(model_path, robot, tof40, monkeypatch, seen):
+    """A model exported wrongly can return NaN for some inputs (one did, for views with nothing near).
+    A NaN candidate is never chosen; when every candidate is NaN the tick holds and says why, and
+    whatever is about to be sent is checked to be finite first."""
+    cfg = config_from_dict({"planner": {"model": str(model_path), "candidates": 6, "latent_scale": 0.5}})
+    rt = Runtime.from_config(cfg)
+    plan = rt.planner.plan
+    snap = _wall_snapshot(robot, tof40, 1.5)
+    if not seen:
+        snap = Snapshot(snap.t, np.zeros_like(snap.depth_m), np.zeros_like(snap.valid), snap.frame_time,
+                        snap.age_s, snap.stale, seq=snap.seq)
+
+    def some_nan(q, goal, s):
+        c = plan(q, goal, s)
+        c[:-1, 4, 2] = np.nan
+        return c
+
+    monkeypatch.setattr(rt.planner, "plan", some_nan)
+    res = rt.tick(snap, _history(), GOAL, now=10.0, clock=_frozen)
+    assert not res.command.hold and res.command.candidate == 5 and np.isfinite(res.command.positions).all()
+
+    monkeypatch.setattr(rt.planner, "plan", lambda q, goal, s: np.full_like(plan(q, goal, s), np.nan))
+    res = rt.tick(snap, _history(), GOAL, now=10.0, clock=_frozen)
+    assert res.command.hold and "non-finite joint values for all 6 candidates" in res.command.reason
+    assert np.isfinite(res.command.positions).all() and res.refined is None
+
+    # the gate every sent trajectory passes (plan, refinement, recovery), fed one directly
+    cmd = rt._move(np.full((15, 14), np.nan), 0, snap.t, np.zeros(14), res.cloud, "plan")
+    assert cmd.hold and cmd.reason == "the trajectory to send has non-finite joint values"
+    assert np.isfinite(cmd.positions).all()

@@ -221,3 +221,21 @@ def test_stages_built_from_a_robot_without_spheres_raise_the_same_contract_error
         with pytest.raises(ContractError, match="sphere") as e:
             build()
         assert not isinstance(e.value, InputError)
+
+
+@pytest.mark.parametrize("kind", ["fast", "exact"])
+@pytest.mark.parametrize("seen", [False, True])
+def test_a_non_finite_candidate_never_wins(robot, kind, seen):
+    """NaN compares false with every margin: with nothing seen (SDF +inf) a NaN chunk from a broken
+    model was clear, and as the cheapest it won. It must rank as colliding, there and in min_sdf."""
+    q = _line_candidates(robot, np.zeros(14), [0.0, 0.2, 0.3])
+    q[0, 7, 3] = np.nan
+    q[1, 2, 0] = np.inf
+    pts = np.array([[3.0, 0.0, 0.0]]) if seen else np.zeros((0, 3))
+    ranker = Ranker(robot, kind, goal_slack=1.0)
+    r = ranker.rank(q, pts, q[2, -1], q_now=np.zeros(14))
+    assert r.winner == 2 and r.min_sdf[:2].tolist() == [-np.inf, -np.inf]
+    assert ranker.min_sdf(q, pts, np.zeros(14))[:2].tolist() == [-np.inf, -np.inf]
+    assert not ranker.is_clear(ranker.min_sdf(q[:1], pts))[0]
+    q[2, 0, 0] = np.nan
+    assert ranker.rank(q, pts, q[2, -1]).winner is None

@@ -100,6 +100,13 @@ def exact_costs(centers: np.ndarray, radius: np.ndarray, points: np.ndarray, eps
     return cost, min_sdf
 
 
+def finite_rows(q: np.ndarray) -> np.ndarray:
+    """``(N,)``: which trajectories of ``q (N, ...)`` hold only finite joint values. The others rank as
+    colliding (SDF ``-inf``): NaN compares false with every margin, so a NaN chunk from a broken model
+    would otherwise pass as clear wherever nothing is seen (no points: SDF ``+inf``) and reach the robot."""
+    return np.isfinite(q).reshape(len(q), -1).all(axis=1)
+
+
 def select(cost, min_sdf, final_q, goal, goal_slack: float,
            clearance: float = 0.0) -> tuple[int | None, np.ndarray, np.ndarray]:
     """Apply the selection rule. ``final_q (N, 14)``, ``goal (14,)``; a candidate is clear when its
@@ -355,7 +362,13 @@ class Ranker:
         return self._min_sdf(clearance_rule.driven(q_now, q, self.substeps), points)
 
     def _min_sdf(self, q: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """The smallest SDF over exactly the poses ``q (N, T, 14)``."""
+        """The smallest SDF over exactly the poses ``q (N, T, 14)`` (``-inf`` for a non-finite one)."""
+        ok = finite_rows(q)
+        if not ok.all():
+            out = np.full(len(q), -np.inf)
+            if ok.any():
+                out[ok] = self._min_sdf(q[ok], points)
+            return out
         if q.shape[1] == 0:
             return np.full(len(q), np.inf)
         if self.kind == "kernel":
@@ -372,6 +385,12 @@ class Ranker:
     def scored(self, q: np.ndarray, points: np.ndarray, q_now: np.ndarray | None = None):
         """``cost (N,)`` over the chunk's own steps (the paper's definition) and ``min_sdf (N,)`` over
         every pose the clearance rule checks (the steps, the poses between them, from ``q_now``)."""
+        ok = finite_rows(q)
+        if not ok.all():  # scored without them: the batched fast path would spread a NaN to every cost
+            cost, min_sdf = np.full(len(q), np.inf), np.full(len(q), -np.inf)
+            if ok.any():
+                cost[ok], min_sdf[ok] = self.scored(q[ok], points, q_now)
+            return cost, min_sdf
         cost, min_sdf = self.costs(q, points)
         if self.substeps > 1 and len(points):
             min_sdf = np.minimum(min_sdf, self._min_sdf(clearance_rule.intermediate(q_now, q, self.substeps), points))

@@ -35,7 +35,7 @@ from armor_runtime.core.stagetiming import StageTimes
 from armor_runtime.planning.executor import Executor
 from armor_runtime.planning.perception import Perception, PointCloud
 from armor_runtime.planning.policy import PolicyModel
-from armor_runtime.planning.ranker import Ranker, Ranking
+from armor_runtime.planning.ranker import Ranker, Ranking, finite_rows
 from armor_runtime.planning.recovery import Recovery
 from armor_runtime.planning.refine import Refiner
 from armor_runtime.planning.safety import Safety
@@ -143,15 +143,19 @@ class Runtime:
             cloud = self.perception.cloud(snap, history.at(snap.frame_time), q_now)
             t1 = clock()
             cands = self.planner.plan(q_now, goal, snap)
+            broken = not finite_rows(cands).any()
             t2 = clock()
             ranking = self.ranker.rank(cands, cloud.points, goal, q_now)
             t3 = clock()
             times.update(perceive=t1 - t0, infer=t2 - t1, rank=t3 - t2)
             refiner = self.refiner if self.refiner is not None and self.refiner.enabled else None
-            if ranking.winner is None and refiner is not None:
+            if ranking.winner is None and refiner is not None and not broken:
                 refined = self._refine(snap, goal, q_now, cloud, cands, ranking, clock)
                 times["refine"] = clock() - t3
-            if ranking.winner is None and refined is not None:
+            if broken:  # the model, not the scene: no refinement or recovery starts from its output
+                cmd = self._hold(snap.t, q_now, f"the policy returned non-finite joint values for all {len(cands)} "
+                                                "candidates (the model file is broken or was exported wrongly)")
+            elif ranking.winner is None and refined is not None:
                 cmd = self._move(refined, -1, snap.t, q_now, cloud, "refine")
             elif ranking.winner is None:
                 cmd = self._dead_end(snap, history, goal, q_now, cloud, cands, ranking)
@@ -181,7 +185,8 @@ class Runtime:
         """Every candidate collides: refine them and the straight line (refine.py); the chunk to
         send, clear by the ranker's own test, or None (then the dead end goes on as before)."""
         ref = self.refiner
-        res = ref.refine(q_now, np.asarray(goal, float), cloud.points, snap.t, cands, ranking.min_sdf, clock,
+        ok = finite_rows(cands)  # a broken model's NaN rows seed nothing
+        res = ref.refine(q_now, np.asarray(goal, float), cloud.points, snap.t, cands[ok], ranking.min_sdf[ok], clock,
                          seen=self.perception.seen_free)
         if res.trajectory is None:
             if self.mode == "refine":
@@ -203,6 +208,9 @@ class Runtime:
                 self.executor.fallbacks += 1
                 self.executor.drop_commitment()
                 traj, adopted = chunk, True
+        if not np.isfinite(traj).all():  # the last gate before the robot: whatever made it, it does not leave
+            self.executor.drop_commitment()
+            return self._hold(t_plan, q_now, "the trajectory to send has non-finite joint values")
         pos, vel, clamped = self.safety.clamp(traj, q_now, self.dt)
         self.executor.sent(t_plan, pos, vel, adopted)
         self.mode = mode

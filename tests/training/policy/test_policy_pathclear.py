@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from armor_runtime.core.errors import InputError
-from armor_runtime.robot.model import RobotModel
+from armor_runtime.robot.model import ARM_JOINTS, RobotModel
 from armor_runtime.sensors.constellation import load_constellation
 from armor_train.policy.configuration_act import preset
 from armor_train.policy.modeling_act import ACTPolicy
@@ -374,3 +374,36 @@ def test_the_probe_does_not_shrink_the_mean_deviation(robot):
             "actions": straight_line(q, goal, policy.cfg.chunk) + 0.1}
     probe = linear_probe(policy, rows, rows, ridge=100.0)
     assert probe["l1_joints"] < 1e-4 * probe["l1_straight"]
+
+
+def test_the_gate_recipe_exports_to_onnx_runtime_with_parity(robot, tmp_path):
+    """The recipe the v2 models are trained with (bent path, per-joint push head, straight residual)
+    runs in ONNX Runtime as in torch, on a view where the bend moves the chunk: the runtime gets the
+    policy that was measured."""
+    import onnxruntime as ort
+
+    from armor_runtime.core.contract import INPUT_NAMES
+    from armor_train.policy.export import export
+    from armor_train.policy.train import save_checkpoint
+
+    torch.manual_seed(0)
+    cfg = preset("tiny", n_sensors=40, sensor_encoder="mlp", sensor_pose=True, zone_points=True, layout="shared",
+                 straight_residual=True, path_clearance=True, path_bend_steps=8, path_push_head=True,
+                 path_push_init=1.0, path_push_joints=True)
+    policy = ACTPolicy(cfg)
+    policy.set_kinematics(robot, load_constellation(robot=robot))
+    ck = tmp_path / "bent.pt"
+    save_checkpoint(ck, config=cfg.to_dict(), model=policy.state_dict(), hash="sha256:test", rate_hz=15.0,
+                    joint_names=list(ARM_JOINTS), data={}, step=0, epoch=0)
+    r = export(ck, tmp_path / "bent.onnx")
+    assert max(r["parity"].values()) <= 1e-4
+    q, goal, depth, args = _near_view(cfg.latent_dim)
+    z = torch.zeros(3, cfg.latent_dim)
+    got = ort.InferenceSession(str(tmp_path / "bent.onnx"), providers=["CPUExecutionProvider"]).run(
+        None, {k: v.numpy() for k, v in zip(INPUT_NAMES, (*args[:4], z))})[0]
+    with torch.no_grad():
+        want = policy.eval()(*args[:4], z).numpy()
+    s = (np.arange(1, cfg.chunk + 1) / cfg.chunk)[:, None]
+    line = q.numpy() + s * (goal - q).numpy()
+    assert np.abs(want - line).max() > 1e-2  # the seen points bend it
+    np.testing.assert_allclose(got, want, atol=1e-4)

@@ -80,6 +80,24 @@ def test_parity_check_refuses_a_training_mode_model(trained, tmp_path):
         parity(policy, tmp_path / "p.onnx")
 
 
+def test_parity_checks_a_blinded_view_and_nan_fails_it(trained, tmp_path):
+    """A graph that differs from torch only where nothing is seen (the bent path's 0 / 0 once did, and
+    the exported model returned NaN there) fails the parity check: it runs a blinded view too."""
+    export(trained / "run" / "last.pt", tmp_path / "p.onnx")
+    policy, _ = load_checkpoint(trained / "run" / "last.pt")
+    policy.eval()
+    inner = policy.forward
+
+    def nan_when_blind(qpos, goal, depth, valid, z):
+        out = inner(qpos, goal, depth, valid, z)
+        return out * float("nan") if not valid.any() else out
+
+    assert max(parity(policy, tmp_path / "p.onnx").values()) <= 1e-4
+    policy.forward = nan_when_blind
+    errs = parity(policy, tmp_path / "p.onnx")
+    assert all(np.isnan(e) for e in errs.values()) and not any(e <= 1e-4 for e in errs.values())
+
+
 def test_export_refuses_another_constellation(trained, tmp_path):
     with pytest.raises(InputError, match="sha256:5e115c1b0636d00a"):
         export(trained / "run" / "last.pt", tmp_path / "x.onnx", expected_hash="sha256:5e115c1b0636d00a")

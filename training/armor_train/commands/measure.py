@@ -98,9 +98,10 @@ def run(args) -> int:
         g = gate_measures(policy, ds, robot, ck.get("sensor", "tof"), args.gates, push_gains=baseline_gains(policy))
         if not g.get("rows"):
             raise InputError(f"{args.data}: no avoidance samples in split {args.split!r} for --gates")
-        verdicts = {k: gate_verdict(g, result["blind_gap"], k) for k in ("A", "B")}
-        result["gates"] = {**g, **{f"gate_{k}": {name: {"value": v, "target": t, "met": bool(ok)}
-                                                 for name, (v, t, ok) in vk.items()} for k, vk in verdicts.items()}}
+        verdicts = {k: gate_verdict(g, k) for k in ("A", "B")}
+        result["gates"] = {**g, "imitation_gap": result["blind_gap"],
+                           **{f"gate_{k}": {name: {"value": v, "target": t, "met": bool(ok)}
+                                            for name, (v, t, ok) in vk.items()} for k, vk in verdicts.items()}}
     if args.oracle:
         from ..policy.oracle import displacement_oracle
 

@@ -74,6 +74,30 @@ def run_history(run: Path) -> list[dict]:
         return []
 
 
+def gate_lines(g: dict) -> list[str]:
+    """The v2 gate figures of ``measure --gates`` (policy/gates.py): each chunk's row, then each gate's
+    verdict with what it missed by."""
+    names = [k for k, v in g.items() if isinstance(v, dict) and not k.startswith("gate_")]
+    lines = [f"Gate figures on {g['rows']} validation avoidance rows (z = 0 chunk; `blind`: every image invalid; "
+             "`shuffled`: another scene's images; `straight`, `push_*`, `bent_*`: no learned weights):", "",
+             "| chunk | colliding | admitted | median progress | collision-free and progressing |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {n} | {100 * g[n]['collide']:.1f} % | {100 * g[n]['admitted']:.1f} % | {g[n]['progress']:.2f} | "
+              f"{100 * g[n].get('clear_progressing', float('nan')):.1f} % |" for n in names]
+    lines.append("")
+    if "imitation_gap" in g:
+        lines += [f"Blind gap (the collision-free successes blinding loses): "
+                  f"{100 * g.get('looking_gap', float('nan')):.1f} %; imitation gap (L1 to the expert, not gated): "
+                  f"{100 * g['imitation_gap']:.1f} %.", ""]
+    for gate in ("A", "B"):
+        v = g.get(f"gate_{gate}")
+        if v:
+            parts = [f"{k} {v[k]['value']:.3g} ({'met' if v[k]['met'] else 'missed'}, target {v[k]['target']:g})"
+                     for k in v]
+            lines += [f"Gate {gate}: " + "; ".join(parts) + ".", ""]
+    return lines
+
+
 def render(onnx_path: Path, run: Path, measures: list[Path], title: str | None = None, machine: str | None = None,
            export_cmd: str | None = None) -> str:
     meta = _onnx_meta(onnx_path)
@@ -116,13 +140,14 @@ def render(onnx_path: Path, run: Path, measures: list[Path], title: str | None =
                   f"{total['cpu_minutes']:.0f} CPU-minutes in all (each run warm-starts from the one before with "
                   "`--init`; the checkpoint carries the list):", "",
                   "| run | data | generator | steps | rows seen | CPU-minutes | machine | val admitted | val colliding "
-                  "| blind gap |", "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| blind gap (collision-free successes) | imitation gap (L1) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for i, h in enumerate(history, 1):
             last = h.get("last") or {}
             lines.append(f"| {i} | `{h.get('data')}` | v{h.get('generator_version')} | {h.get('steps')} | "
                          f"{h.get('rows_seen')} | {h.get('cpu_minutes')} | {h.get('machine')} | "
                          f"{_fmt(str(last.get('val_admitted', '')))} | {_fmt(str(last.get('val_collide', '')))} | "
-                         f"{_fmt(str(last.get('blind_gap', '')))} |")
+                         f"{_fmt(str(last.get('looking_gap', '')))} | {_fmt(str(last.get('blind_gap', '')))} |")
         lines.append("")
     rows = curve_rows(run / "log.csv")
     if rows:
@@ -149,6 +174,8 @@ def render(onnx_path: Path, run: Path, measures: list[Path], title: str | None =
                       f"{m['points_cm']:.2f} cm seeing, {m['points_cm_blind']:.2f} cm blind "
                       f"(gap {100 * m['blind_gap_points']:.1f} %), {m['points_cm_straight']:.2f} cm for the "
                       "straight line.", ""]
+        if "gates" in m:
+            lines += gate_lines(m["gates"])
         if "clearance" in m:
             c = m["clearance"]
             lines += [f"Chunks followed in MuJoCo on {c['samples']} avoidance samples: colliding "

@@ -186,19 +186,24 @@ def stamp_digest(path: str | Path) -> str:
 
 
 def parity(policy: ACTPolicy, path: Path, ns=PARITY_N) -> dict[int, float]:
-    """Max |ORT - torch| over the output for each N (torch in eval mode, CPU provider)."""
+    """Max |ORT - torch| over the output for each N (torch in eval mode, CPU provider), on the example
+    view and on a blinded one (every zone invalid): a graph can differ from torch only where nothing
+    is seen (the path clearance's 0 / 0 once did), and NaN counts as a failed check."""
     if any(m.training for m in policy.modules()):
         raise RuntimeError("parity check needs the policy in eval mode")
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     errs = {}
     for n in ns:
-        args = example_inputs(policy, n, seed=100 + n)
-        with torch.inference_mode():
-            ref = policy(*args).numpy()
-        got = sess.run([OUTPUT_NAME], {k: v.numpy() for k, v in zip(INPUT_NAMES, args)})[0]
-        if got.shape != ref.shape:
-            raise RuntimeError(f"N={n}: ONNX output shape {got.shape} != torch {ref.shape}")
-        errs[n] = float(np.max(np.abs(got - ref)))
+        q, g, depth, valid, z = example_inputs(policy, n, seed=100 + n)
+        worst = []
+        for args in ((q, g, depth, valid, z), (q, g, torch.zeros_like(depth), torch.zeros_like(valid), z)):
+            with torch.inference_mode():
+                ref = policy(*args).numpy()
+            got = sess.run([OUTPUT_NAME], {k: v.numpy() for k, v in zip(INPUT_NAMES, args)})[0]
+            if got.shape != ref.shape:
+                raise RuntimeError(f"N={n}: ONNX output shape {got.shape} != torch {ref.shape}")
+            worst.append(np.max(np.abs(got - ref)))
+        errs[n] = float(np.max(worst))  # NaN stays NaN, and fails the check
     return errs
 
 

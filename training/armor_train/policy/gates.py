@@ -12,10 +12,17 @@ plus noise):
   (joint space; an avoidance expert ends at the goal, so its progress is 1);
 - ``admitted_progressing``: admitted and progress >= :data:`PROGRESS_OK`, the criterion
   ``best.pt`` is chosen by when the v2 objective is on (L1 alone picked early steps that ignore
-  obstacles).
+  obstacles);
+- ``clear_progressing``: clear in MuJoCo and progress >= :data:`PROGRESS_OK`, a collision-free
+  success of the chunk.
 
-The blind gap (how much worse the policy imitates with its images invalid) comes from
-``measure.blind_ablation``.
+The gates' blind gap is :func:`looking_gap`: the share of the policy's collision-free successes
+that it loses when blinded, the measure issue #28 sets for the shipped models' evaluation
+("blinded ACT-Depth loses >= 30 % of them"). The imitation gap (how much worse the policy's L1 to
+the expert gets blinded, ``measure.blind_ablation``) is reported beside it but does not gate: on
+generator-v5 data no choice among the clear paths made without knowing the expert comes nearer it
+than the straight line, seen or on the true obstacles (``armor-train stats --ambiguity-rows``,
+docs/policy.md), so an L1 gap asks the network to guess the generator's random pick.
 """
 
 from __future__ import annotations
@@ -100,13 +107,21 @@ def push_directions(policy: ACTPolicy, qpos, goal, depth, valid) -> torch.Tensor
     return policy.path_geometry(qpos, goal, depth, valid)[1]
 
 
+def _other_rows(n: int) -> torch.Tensor:
+    """Row i takes row ``(i + n // 2) % n``'s images: another scene, as far down the split as can be
+    (adjacent rows are often one observation's several experts)."""
+    return (torch.arange(n) + n // 2) % n
+
+
 @torch.no_grad()
 def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: str = "tof", limit: int = 128,
                   sim=None, admitter=None, push_gains: tuple[float, ...] = ()) -> dict:
     """The gate figures on up to ``limit`` avoidance rows of ``ds`` for the policy (z = 0), the policy
-    blinded and the straight line; with ``push_gains`` (a policy with path clearance) also the line
-    pushed by each fixed gain along :func:`push_directions` (as ``push_<gain>``, or ``bent_<gain>`` with
-    ``path_bend_steps``). ``sim``, ``admitter``: reuse across calls (built once if None)."""
+    blinded, the policy given another row's images (``shuffled``: the control that tells looking at
+    this scene from reacting to any points) and the straight line; with ``push_gains`` (a policy with
+    path clearance) also the line pushed by each fixed gain along :func:`push_directions` (as
+    ``push_<gain>``, or ``bent_<gain>`` with ``path_bend_steps``). ``sim``, ``admitter``: reuse across
+    calls (built once if None)."""
     from ..admission import Admitter, rig_constellation
     from ..sim.simulator import Simulator
 
@@ -121,6 +136,8 @@ def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: 
     args = [b[k].to(dev) for k in ("qpos", "goal", "depth", "valid")]
     seen = policy(*args, z).double().cpu().numpy()
     blind = policy(args[0], args[1], torch.zeros_like(args[2]), torch.zeros_like(args[3]), z).double().cpu().numpy()
+    other = _other_rows(len(pos))
+    shuffled = policy(args[0], args[1], args[2][other], args[3][other], z).double().cpu().numpy()
     push = None
     if push_gains and _path(policy) is not None:
         push = push_directions(policy, *args).double().cpu().numpy()
@@ -135,19 +152,32 @@ def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: 
     scenes = ds.scenes(pos)
     depth, valid = b["depth"].numpy(), b["valid"].numpy() > 0.5
     out = {"rows": int(len(pos))}
-    for name, chunks in (("policy", seen), ("blind", blind), ("straight", line), *pushed.items()):
+    for name, chunks in (("policy", seen), ("blind", blind), ("shuffled", shuffled), ("straight", line),
+                         *pushed.items()):
         adm = admitter.rows(qpos, goal, chunks, depth, valid, scenes)
         prog = progress(qpos, goal, chunks)
-        out[name] = {"collide": float(_collide(sim, scenes, qpos, chunks).mean()),
+        collided = _collide(sim, scenes, qpos, chunks)
+        out[name] = {"collide": float(collided.mean()),
                      "admitted": float(adm.expert.mean()), "progress": float(np.median(prog)),
                      "admitted_progressing": float((adm.expert & (prog >= PROGRESS_OK)).mean())}
+        out[name]["clear_progressing"] = float((~collided & (prog >= PROGRESS_OK)).mean())
+    out["looking_gap"] = looking_gap(out)
     return out
 
 
-def gate_verdict(figures: dict, blind_gap: float, gate: str) -> dict:
-    """Each criterion of ``gate`` met or not, with the measured value: ``{name: (value, target, ok)}``."""
+def looking_gap(figures: dict) -> float:
+    """``1 - blind / seeing`` collision-free successes (``clear_progressing``): what blinding costs
+    the policy of the chunks that clear and reach; 0 where seeing has none (nothing to lose)."""
+    seeing, blind = figures["policy"]["clear_progressing"], figures["blind"]["clear_progressing"]
+    return 0.0 if seeing <= 0 else 1.0 - blind / seeing
+
+
+def gate_verdict(figures: dict, gate: str) -> dict:
+    """Each criterion of ``gate`` met or not, with the measured value: ``{name: (value, target, ok)}``.
+    ``blind_gap`` is :func:`looking_gap`."""
     g, p = GATES[gate], figures["policy"]
+    gap = looking_gap(figures)
     return {"collide": (p["collide"], g["collide_max"], p["collide"] <= g["collide_max"]),
             "admitted": (p["admitted"], g["admitted_min"], p["admitted"] >= g["admitted_min"]),
             "progress": (p["progress"], g["progress_min"], p["progress"] >= g["progress_min"]),
-            "blind_gap": (blind_gap, g["blind_gap_min"], blind_gap >= g["blind_gap_min"])}
+            "blind_gap": (gap, g["blind_gap_min"], gap >= g["blind_gap_min"])}

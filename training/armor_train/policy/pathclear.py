@@ -48,6 +48,10 @@ from .kinematics import MAX_CHAIN, chain_poses, link_chains, straight_line
 
 #: Scale of the push magnitude in the feature (its log is taken).
 _PUSH_SCALE = 1e-3
+#: A push smaller than this is none (nothing seen within range). The unit push divides by the push
+#: clamped to it, not by ``push + 1e-9``: ONNX export dropped that sum's tiny constant, and the
+#: exported model returned NaN (0 / 0) for every view with nothing within range.
+_NO_PUSH = 1e-6
 #: Rows a training memo holds before it starts again (about 3 kB each with the bent path).
 MEMO_ROWS = 200_000
 
@@ -226,7 +230,7 @@ class PathClearance(nn.Module):
         for _ in range(self.bend_steps):
             g, _ = self.push(line, points, ok)
             size = g.norm(dim=-1, keepdim=True)
-            line = line + self.bend_rad * hold * g / (size + 1e-9) * (size > 1e-6)
+            line = line + self.bend_rad * hold * torch.where(size > _NO_PUSH, g / size.clamp_min(_NO_PUSH), 0.0)
         return line
 
     def forward(self, qpos: torch.Tensor, goal: torch.Tensor, points: torch.Tensor,
@@ -259,7 +263,7 @@ class PathClearance(nn.Module):
         g, gap = self.push(line, points, ok)
         size = g.norm(dim=-1, keepdim=True)
         near = gap[..., None].clamp(-0.5 * self.range, self.range) / self.range
-        unit = g / (size + 1e-9)
+        unit = g / size.clamp_min(_NO_PUSH)
         feat = torch.cat([unit, torch.log1p(size / _PUSH_SCALE), near], dim=-1)[:, self.query_step]
         if not self.bend_steps:
             return feat, feat[..., :self.n_joints]

@@ -50,7 +50,8 @@ LOG_FIELDS = ("epoch", "step", "seconds", "samples_per_s", "lr", "kl_beta", "tra
               "train_l1_zero", "train_collision", "train_points", "val_loss", "val_l1", "val_kl", "val_l1_prior",
               "val_l1_blind", "blind_gap", "blind_shift_cm", "diversity_cm", "diversity_multimodal_cm", "best_of_n_l1",
               "val_collide", "val_admitted", "val_progress", "val_admitted_progressing", "straight_collide",
-              "straight_admitted", "blind_admitted", "val_points_cm", "blind_gap_points")
+              "straight_admitted", "blind_admitted", "val_points_cm", "blind_gap_points", "val_clear_progressing",
+              "blind_clear_progressing", "looking_gap")
 TERMS = ("loss", "l1", "kl", "l1_zero", "collision", "points")  # the objective's terms averaged per logging window
 
 
@@ -326,7 +327,9 @@ def gate_figures(policy: ACTPolicy, val_ds: PolicyDataset, robot, opts: TrainOpt
     p, s, bl = g["policy"], g["straight"], g["blind"]
     return {"val_collide": p["collide"], "val_admitted": p["admitted"], "val_progress": p["progress"],
             "val_admitted_progressing": p["admitted_progressing"], "straight_collide": s["collide"],
-            "straight_admitted": s["admitted"], "blind_admitted": bl["admitted"]}
+            "straight_admitted": s["admitted"], "blind_admitted": bl["admitted"],
+            "val_clear_progressing": p["clear_progressing"], "blind_clear_progressing": bl["clear_progressing"],
+            "looking_gap": g["looking_gap"]}
 
 
 def train(opts: TrainOptions) -> dict:
