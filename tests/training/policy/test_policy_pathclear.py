@@ -397,6 +397,9 @@ def test_the_gate_recipe_exports_to_onnx_runtime_with_parity(robot, tmp_path):
                     joint_names=list(ARM_JOINTS), data={}, step=0, epoch=0)
     r = export(ck, tmp_path / "bent.onnx")
     assert max(r["parity"].values()) <= 1e-4
+    # the "nothing here" distance is a scalar, not a full_like tensor the exporter folds into a
+    # constant per bend step (8 x 0.8 MB: it once made the shipped model 14.5 MB instead of 6.7)
+    assert r["bytes"] < 3e6, r["bytes"]
     q, goal, depth, args = _near_view(cfg.latent_dim)
     z = torch.zeros(3, cfg.latent_dim)
     got = ort.InferenceSession(str(tmp_path / "bent.onnx"), providers=["CPUExecutionProvider"]).run(

@@ -52,6 +52,8 @@ _PUSH_SCALE = 1e-3
 #: clamped to it, not by ``push + 1e-9``: ONNX export dropped that sum's tiny constant, and the
 #: exported model returned NaN (0 / 0) for every view with nothing within range.
 _NO_PUSH = 1e-6
+#: Distance (m) that stands for none: invalid zones, masked spheres and points.
+_FAR = 1e3
 #: Rows a training memo holds before it starts again (about 3 kB each with the bent path).
 MEMO_ROWS = 200_000
 
@@ -178,7 +180,7 @@ class PathClearance(nn.Module):
         frame and ``ok (B, P)``. ``rays (H*W, 3)`` at z = 1 (``SensorKinematics.rays``)."""
         b, m, h, w = depth.shape
         hp, wp = h // 2, w // 2
-        far = torch.where(valid > 0.5, depth, torch.full_like(depth, 1e3))[:, :, :2 * hp, :2 * wp]
+        far = torch.where(valid > 0.5, depth, _FAR)[:, :, :2 * hp, :2 * wp]
         near = far.reshape(b, m, hp, 2, wp, 2).amin((3, 5))  # (B, M, hp, wp)
         ray = rays.reshape(h, w, 3)[:2 * hp, :2 * wp].reshape(hp, 2, wp, 2, 3).mean((1, 3))
         ray = (ray / ray[..., 2:]).reshape(-1, 3)  # z = 1 again
@@ -190,7 +192,7 @@ class PathClearance(nn.Module):
     def visible(self, qpos: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> torch.Tensor:
         """``ok`` less the points on the robot's own body at ``qpos`` (not obstacles)."""
         body = _distances(self.body.centres(qpos), points) - self.body.radius[:, None]  # (B, Sb, P)
-        body = torch.where(self.body.live[:, None] > 0, body, torch.full_like(body, 1e3))
+        body = torch.where(self.body.live[:, None] > 0, body, _FAR)
         return ok & (body.amin(1) > self.self_margin)
 
     def push(self, poses: torch.Tensor, points: torch.Tensor, ok: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -202,7 +204,7 @@ class PathClearance(nn.Module):
         dist = _distances(base, points)  # (B, T*S, P)
         gap = dist - self.path.radius.repeat(t)[:, None]
         live = (self.path.live.repeat(t)[:, None] > 0) & ok[:, None]
-        gap = torch.where(live, gap, torch.full_like(gap, 1e3))
+        gap = torch.where(live, gap, _FAR)  # a scalar: full_like was folded into a 0.8 MB constant per step
         w = torch.relu(self.range - gap) ** 2 / dist  # (B, T*S, P): weight of each point's unit vector
         force = (base * w.sum(-1, keepdim=True) - w @ points).reshape(b * t, -1, 3)  # sum_p w (c - p)
         # to the joints: d c / d q_j = axis_j x (c - origin_j) for the joints that move the sphere, so
