@@ -146,6 +146,10 @@ def test_the_shipped_checkpoint_is_small_and_warm_starts(data, tmp_path):
     assert size < 0.7 * (run / "last.pt").stat().st_size
     policy, ck = load_checkpoint(tmp_path / "ship.ckpt.pt")
     assert "optimizer" not in ck and ck["weights"] == "fp16" and ck["history"][0]["steps"] == 20
+    learned = {n for n, _ in policy.named_parameters()}
+    assert all(ck["model"][n].dtype == torch.float16 for n in learned if ck["model"][n].is_floating_point())
+    # the normalisation (and, for a sensor-pose model, the kinematics) buffers keep their precision
+    assert ck["model"]["qpos_mean"].dtype == torch.float32
     full, _ = load_checkpoint(run / "last.pt")
     for k, v in full.state_dict().items():
         torch.testing.assert_close(policy.state_dict()[k].float(), v.float(), atol=2e-3, rtol=2e-3)

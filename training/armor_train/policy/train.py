@@ -131,12 +131,15 @@ SHIPPED_KEYS = ("config", "stats", "data", "hash", "rate_hz", "joint_names", "se
 
 
 def ship_checkpoint(path: str | Path, out: str | Path) -> int:
-    """The checkpoint a model ships with (issue #28): fp16 weights with the normalisation and kinematics
-    buffers (integer buffers kept), config, statistics, data summary and history; no optimiser or RNG
-    state, so it is a few MB. ``--init`` warm-starts from it on any machine. Returns its size in bytes."""
-    _, ck = load_checkpoint(path)
+    """The checkpoint a model ships with (issue #28): the learned weights in fp16, the normalisation and
+    kinematics buffers as they are (a warm start loads them over the robot's own, so fp16 would round
+    the forward kinematics the path clearance bends by), config, statistics, data summary and history;
+    no optimiser or RNG state, so it is a few MB. ``--init`` warm-starts from it on any machine.
+    Returns its size in bytes."""
+    policy, ck = load_checkpoint(path)
+    learned = {name for name, _ in policy.named_parameters()}
     slim = {k: ck[k] for k in SHIPPED_KEYS if k in ck}
-    slim["model"] = {k: (v.half() if v.is_floating_point() else v) for k, v in ck["model"].items()}
+    slim["model"] = {k: (v.half() if k in learned and v.is_floating_point() else v) for k, v in ck["model"].items()}
     slim["weights"] = "fp16"
     out = Path(out)
     try:
