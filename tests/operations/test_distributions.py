@@ -81,6 +81,8 @@ def test_the_train_wheel_holds_training_only_depends_on_this_runtime_and_registe
     with zipfile.ZipFile(wheels["training"]) as z:
         names = z.namelist()
     assert "armor_train/commands/demo.py" in names and "armor_train/models/armor_small_exo.onnx" in names
+    # the v2 candidate and the checkpoint a user's 'train --init' warm-starts from
+    assert {"armor_train/models/armor_small_v2.onnx", "armor_train/models/armor_small_v2.ckpt.pt"} <= set(names)
     assert not any(n.startswith("armor_runtime") for n in names)
     requires = _requires(wheels["training"])
     assert f"armor-runtime[cpu,record]=={armor_runtime.__version__}" in requires

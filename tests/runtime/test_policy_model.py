@@ -1,5 +1,6 @@
 """The runtime's policy loader against real exported models (ONNX Runtime, CPU provider)."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -158,12 +159,20 @@ def test_metadata_round_trips_and_old_files_fall_back_to_armor_config():
             PolicyMetadata.from_props({**props, **bad}, "m.onnx")
 
 
-@pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="shipped model not built")
-def test_the_shipped_model_predates_the_shape_keys_and_still_loads():
-    props = {p.key: p.value for p in onnx.load(str(DEFAULT_MODEL), load_external_data=False).metadata_props}
-    assert "armor.n_sensors" not in props  # exported before them: read through the fallback
-    m = PolicyModel.load(DEFAULT_MODEL, warmup=0)
-    assert (m.info.n_sensors, m.info.image_hw) == (40, (8, 8))
+def test_a_model_that_predates_the_shape_keys_still_loads(model_path, tmp_path):
+    """Models exported before ``armor.n_sensors`` and ``armor.image_hw`` (v1's shipped ones) are read
+    through the config's fallback (metadata is outside the digest, so removing the keys keeps it)."""
+    m = onnx.load(str(model_path))
+    keep = [p for p in m.metadata_props if p.key not in ("armor.n_sensors", "armor.image_hw")]
+    assert len(keep) == len(m.metadata_props) - 2
+    for p in keep:  # as the old exports wrote it: the shapes only in training's configuration
+        if p.key == "armor.config":
+            p.value = json.dumps({**json.loads(p.value), "n_sensors": 40, "image_hw": [8, 8]})
+    del m.metadata_props[:]
+    m.metadata_props.extend(keep)
+    onnx.save(m, str(tmp_path / "old.onnx"))
+    old = PolicyModel.load(tmp_path / "old.onnx", warmup=0)
+    assert (old.info.n_sensors, old.info.image_hw) == (40, (8, 8))
 
 
 def test_metadata_that_disagrees_with_the_graph_is_refused(model_path, tmp_path):

@@ -95,3 +95,15 @@ def test_measure_and_card_commands(tmp_path, real_hash, capsys):
     capsys.readouterr()
     assert main(["measure", str(run / "best.pt"), str(tmp_path / "nope")]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_the_cards_command_line_carries_the_warm_start():
+    """A run that warm-started from another and followed a datagen is reproduced only with both flags."""
+    from armor_train.policy.card import train_command
+
+    opts = {"data": "D", "out": "R", "config": "small", "sensor": "tof", "epochs": 5, "seed": 0,
+            "init": "A/last.pt", "follow": True, "overrides": {"collision_weight": 1.0}}
+    line = train_command(opts)
+    assert "--init A/last.pt" in line and " --follow" in line and line.endswith("--set collision_weight=1.0")
+    plain = train_command({**opts, "init": None, "follow": False})
+    assert "--init" not in plain and "--follow" not in plain

@@ -1,5 +1,6 @@
 """The training checkpoints shipped beside the models (issue #28): each is the model it sits beside,
-small, and carries the history a later run on another machine continues."""
+small, and carries the history a later run on another machine continues. The ego v2 candidate ships
+beside the runtime's default (still v1: docs/policy.md, "Gate B"); the exocentric one has none yet."""
 
 from pathlib import Path
 
@@ -9,20 +10,20 @@ import pytest
 import torch
 
 from armor_runtime.core.contract import INPUT_NAMES, OUTPUT_NAME
-from armor_runtime.planning.policy import DEFAULT_MODEL, PolicyModel
+from armor_runtime.planning.policy import PolicyModel
 from armor_train.policy.export import example_inputs
 from armor_train.policy.train import load_checkpoint
 
 MODELS = Path(__file__).resolve().parents[3] / "training" / "armor_train" / "models"
-SHIPPED = [(DEFAULT_MODEL, MODELS / "armor_small.ckpt.pt"), (MODELS / "armor_small_exo.onnx",
-                                                              MODELS / "armor_small_exo.ckpt.pt")]
+SHIPPED = [(MODELS / "armor_small_v2.onnx", MODELS / "armor_small_v2.ckpt.pt"),
+           (MODELS / "armor_small_exo.onnx", MODELS / "armor_small_exo.ckpt.pt")]
 
 
 @pytest.mark.parametrize("model, checkpoint", SHIPPED, ids=["ego", "exo"])
 def test_each_shipped_checkpoint_is_its_model(model, checkpoint):
     if not checkpoint.is_file():
-        pytest.skip(f"{checkpoint.name} is not shipped in this checkout (the model is still v1)")
-    assert checkpoint.stat().st_size <= 12e6
+        pytest.skip(f"{checkpoint.name} is not shipped (the model beside it is still v1)")
+    assert checkpoint.stat().st_size <= 12e6 and model.stat().st_size <= 12e6
     policy, ck = load_checkpoint(checkpoint)
     info = PolicyModel.load(model, warmup=0).info
     assert ck["hash"] == info.hash and ck["weights"] == "fp16" and "optimizer" not in ck

@@ -37,9 +37,12 @@ def train_command(options: dict) -> str:
     parts = ["armor-train train", options["data"], "--out", options["out"], "--config", options["config"],
              "--sensor", options["sensor"], "--epochs", str(options["epochs"]), "--seed", str(options["seed"])]
     for key, flag in (("max_steps", "--max-steps"), ("max_minutes", "--max-minutes"), ("val_every", "--val-every"),
-                      ("train_samples", "--train-samples"), ("constellation", "--constellation")):
+                      ("train_samples", "--train-samples"), ("constellation", "--constellation"),
+                      ("init", "--init")):
         if options.get(key) is not None:
             parts += [flag, str(options[key])]
+    if options.get("follow"):
+        parts.append("--follow")
     for k, v in sorted((options.get("overrides") or {}).items()):
         parts += ["--set", f"{k}={json.dumps(v)}"]
     return " ".join(parts)
