@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .dataset import DatasetReader
+from .sim.experts import ExpertConfig
 from .strategies import AVOIDANCE, STRATEGIES
 
 V4_COLUMNS = ("mode", "n_modes", "straight_clearance", "source", "fallback", "time_scale", "rejected")
@@ -114,8 +115,8 @@ def dataset_stats(data, robot=None, admission_rows: int = ADMISSION_ROWS, ambigu
     expert = json.loads(attrs["config"]).get("expert", {}) if "config" in attrs else {}
     out = {"rows": int(len(strategy)), "scenes": int(first.sum()),
            "generator_version": str(attrs.get("generator_version", "?")),
-           "avoidance_path": expert.get("avoidance_path", "motion"),
-           "avoidance_choice": expert.get("avoidance_choice", "random"), "per_strategy": {}}
+           "avoidance_path": expert.get("avoidance_path", ExpertConfig.avoidance_path),
+           "avoidance_choice": expert.get("avoidance_choice", ExpertConfig.avoidance_choice), "per_strategy": {}}
     for code, name in enumerate(STRATEGIES):
         rows = strategy == code
         scenes = rows & first

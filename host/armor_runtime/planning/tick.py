@@ -143,14 +143,15 @@ class Runtime:
             cloud = self.perception.cloud(snap, history.at(snap.frame_time), q_now)
             t1 = clock()
             cands = self.planner.plan(q_now, goal, snap)
-            broken = not finite_rows(cands).any()
+            finite = finite_rows(cands)  # a broken model's NaN rows: never chosen (ranker), never seeds
+            broken = not finite.any()
             t2 = clock()
             ranking = self.ranker.rank(cands, cloud.points, goal, q_now)
             t3 = clock()
             times.update(perceive=t1 - t0, infer=t2 - t1, rank=t3 - t2)
             refiner = self.refiner if self.refiner is not None and self.refiner.enabled else None
             if ranking.winner is None and refiner is not None and not broken:
-                refined = self._refine(snap, goal, q_now, cloud, cands, ranking, clock)
+                refined = self._refine(snap, goal, q_now, cloud, cands[finite], ranking.min_sdf[finite], clock)
                 times["refine"] = clock() - t3
             if broken:  # the model, not the scene: no refinement or recovery starts from its output
                 cmd = self._hold(snap.t, q_now, f"the policy returned non-finite joint values for all {len(cands)} "
@@ -181,12 +182,11 @@ class Runtime:
             self.refiner.forget()  # the warm start continues only a refined chunk that was sent
         return TickResult(cmd, cloud, ranking, times, cands, refined if self.mode == "refine" else None)
 
-    def _refine(self, snap: Snapshot, goal, q_now, cloud: PointCloud, cands, ranking, clock) -> np.ndarray | None:
+    def _refine(self, snap: Snapshot, goal, q_now, cloud: PointCloud, cands, min_sdf, clock) -> np.ndarray | None:
         """Every candidate collides: refine them and the straight line (refine.py); the chunk to
         send, clear by the ranker's own test, or None (then the dead end goes on as before)."""
         ref = self.refiner
-        ok = finite_rows(cands)  # a broken model's NaN rows seed nothing
-        res = ref.refine(q_now, np.asarray(goal, float), cloud.points, snap.t, cands[ok], ranking.min_sdf[ok], clock,
+        res = ref.refine(q_now, np.asarray(goal, float), cloud.points, snap.t, cands, min_sdf, clock,
                          seen=self.perception.seen_free)
         if res.trajectory is None:
             if self.mode == "refine":

@@ -159,8 +159,8 @@ def gate_measures(policy: ACTPolicy, ds: PolicyDataset, robot: RobotModel, rig: 
         collided = _collide(sim, scenes, qpos, chunks)
         out[name] = {"collide": float(collided.mean()),
                      "admitted": float(adm.expert.mean()), "progress": float(np.median(prog)),
-                     "admitted_progressing": float((adm.expert & (prog >= PROGRESS_OK)).mean())}
-        out[name]["clear_progressing"] = float((~collided & (prog >= PROGRESS_OK)).mean())
+                     "admitted_progressing": float((adm.expert & (prog >= PROGRESS_OK)).mean()),
+                     "clear_progressing": float((~collided & (prog >= PROGRESS_OK)).mean())}
     out["looking_gap"] = looking_gap(out)
     return out
 
